@@ -1,0 +1,20 @@
+"""hypersnn-codegen: HyperSNN control policies (integer spiking network + hyperdimensional
+output) from training to bit-exact header-only C.
+
+    import hypersnn_codegen
+    model = hypersnn_codegen.load("examples/cartpole/snn8-hdc.pt")
+    model.act(obs)      # -> int action, exactly what the exported C returns
+    model.trace(obs)    # every intermediate: input_q, layer currents, spikes, query, distances
+"""
+
+__version__ = "0.1.0"
+
+
+def load(path, precision: str = "model"):
+    """Load a checkpoint as its bit-exact reference model (see checkpoint.build_model)."""
+    from .checkpoint import load as _load
+
+    return _load(path, precision)
+
+
+__all__ = ["load", "__version__"]

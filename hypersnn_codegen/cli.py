@@ -1,0 +1,146 @@
+"""The `hypersnn-codegen` command: train -> export -> verify.
+
+Errors a user can cause (a bad file, a bad argument) print one line on stderr and exit 2;
+`verify` exits 1 when the C and the reference disagree anywhere.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+import tempfile
+from pathlib import Path
+
+from . import __version__
+from .errors import HypersnnError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, as for every other user error
+        raise HypersnnError(f"{self.prog}: {message}")
+
+
+def _write_json(path: str, data: dict) -> None:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh, indent=2, sort_keys=True)
+        fh.write("\n")
+    os.replace(tmp, p)
+
+
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {v}")
+    return v
+
+
+def cmd_train(a) -> int:
+    from .train import train
+
+    out = Path(a.out)
+    if out.exists() and out.is_dir():
+        raise HypersnnError(f"--out {a.out}: is a directory; give a checkpoint file path")
+    command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
+    train(a.env, str(out), seed=a.seed, timesteps=a.timesteps, T=a.T, progress=not a.quiet,
+          command=command)
+    return 0
+
+
+def cmd_export(a) -> int:
+    from .codegen import export
+
+    written = export(a.model, a.out, a.name)
+    for p in written:
+        print(p)
+    return 0
+
+
+def cmd_verify(a) -> int:
+    from .verify import verify
+
+    result = verify(a.model, episodes=a.episodes, max_steps=a.max_steps, seed=a.seed,
+                    random_inputs=a.random_inputs, progress=not a.quiet, name=a.name)
+    if a.json:
+        _write_json(a.json, result)
+    bad = result["mismatches"] + result["random_mismatches"] + result["edge_mismatches"]
+    return 1 if bad else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="hypersnn-codegen",
+                description="Train HyperSNN control policies (integer spiking network + "
+                            "hyperdimensional output) and export them as bit-exact header-only C.")
+    p.add_argument("--version", action="version", version=f"hypersnn-codegen {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    t = sub.add_parser("train", help="train a policy (DQN teacher, distillation, 8-bit SNN, HDC)",
+                       description="Train the paper's network for a task in its headline configuration "
+                                   "(8-bit input + 8-bit SNN + HDC) and write a checkpoint.")
+    t.add_argument("--env", required=True, help="Gymnasium task id, e.g. CartPole-v1")
+    t.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
+    t.add_argument("--seed", type=_positive, default=0, help="seed for everything (default 0)")
+    t.add_argument("--timesteps", type=_positive, default=None,
+                   help="DQN teacher budget in environment steps (default: the task's; "
+                        "training stops early once the teacher is solved)")
+    t.add_argument("--T", type=int, default=1, help="SNN time steps (default 1)")
+    t.add_argument("--quiet", action="store_true", help="no progress bars")
+    t.set_defaults(func=cmd_train)
+
+    e = sub.add_parser("export", help="write the model as header-only C",
+                       description="Render MODEL as header-only fixed-point C: DIR/NAME.h plus the "
+                                   "runtime header it includes (DIR alone compiles).")
+    e.add_argument("model", help="checkpoint (.pt)")
+    e.add_argument("--out", required=True, help="output directory")
+    e.add_argument("--name", default=None,
+                   help="C prefix for every symbol (default: the file stem as a C identifier)")
+    e.set_defaults(func=cmd_export)
+
+    v = sub.add_parser("verify", help="compile the C and check it bit-exact against the reference",
+                       description="Export MODEL, compile it with gcc into a shared library, run the task "
+                                   "with the C choosing every action and compare every intermediate "
+                                   "with the Python reference at every step; then compare on random and "
+                                   "edge-value observations. Exit 1 on any mismatch.")
+    v.add_argument("model", help="checkpoint (.pt)")
+    v.add_argument("--episodes", type=_positive, default=100, help="closed-loop episodes (default 100)")
+    v.add_argument("--max-steps", type=_positive, default=None,
+                   help="episode step cap (default: the environment's own limit)")
+    v.add_argument("--seed", type=_positive, default=0,
+                   help="first episode seed and random-input seed (default 0)")
+    v.add_argument("--random-inputs", type=_positive, default=100_000,
+                   help="random observations to compare (default 100000)")
+    v.add_argument("--json", default=None, help="write the results as JSON to this file")
+    v.add_argument("--name", default=None, help=argparse.SUPPRESS)
+    v.add_argument("--quiet", action="store_true", help="no progress bar")
+    v.set_defaults(func=cmd_verify)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        args.argv = argv
+        return args.func(args)
+    except HypersnnError as e:
+        print(f"hypersnn-codegen: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hypersnn-codegen: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,223 @@
+"""Integer model -> header-only C, rendered from the Jinja2 templates in templates/c/.
+
+Each layer kind has one template (`layer.template`) with two macros: `tables` (its
+`static const` data) and `body` (its part of `NAME_forward_q`). This module only turns a
+layer object's integers into C text; what the C computes is decided in the templates and
+must equal the layer's `forward` in layers.py. Same model in, same bytes out: nothing
+here depends on time, paths or dict order.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import jinja2
+import numpy as np
+
+from . import __version__
+from .errors import HypersnnError
+from .layers import HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear
+from .reference import FloatModel, IntegerModel
+from .resources import runtime_dir, template_dir
+
+RUNTIME_HEADER = "hypersnn_runtime.h"
+
+# C99/C11 and C++ keywords, and names the generated code itself uses, cannot be model names.
+_RESERVED = set("""
+auto break case char const continue default do double else enum extern float for goto if
+inline int long register restrict return short signed sizeof static struct switch typedef
+union unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic
+_Generic _Noreturn _Static_assert _Thread_local alignas alignof and and_eq asm bitand bitor
+bool catch char8_t char16_t char32_t class compl concept consteval constexpr constinit
+const_cast co_await co_return co_yield decltype delete dynamic_cast explicit export false
+friend mutable namespace new noexcept not not_eq nullptr operator or or_eq private protected
+public reinterpret_cast requires static_assert static_cast template this thread_local throw
+true try typeid typename using virtual wchar_t xor xor_eq
+""".split())
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+def check_name(name: str) -> str:
+    if not _IDENT.match(name):
+        raise HypersnnError(f"invalid --name {name!r}: a model name must be a C identifier "
+                            "(letters, digits and '_', not starting with a digit)")
+    if name in _RESERVED:
+        raise HypersnnError(f"invalid --name {name!r}: it is a C or C++ keyword")
+    if name.startswith("hsnn_") or name.lower().startswith("hypersnn_") or name.startswith("__"):
+        raise HypersnnError(f"invalid --name {name!r}: names starting with 'hsnn_', "
+                            "'hypersnn_' or '__' are reserved")
+    if len(name) > 48:
+        raise HypersnnError(f"invalid --name {name!r}: longer than 48 characters")
+    return name
+
+
+def default_name(path: str | os.PathLike) -> str:
+    """The checkpoint's file stem made into a C identifier: snn8-hdc.pt -> snn8_hdc."""
+    stem = re.sub(r"[^A-Za-z0-9_]", "_", Path(path).stem) or "model"
+    if stem[0].isdigit():
+        stem = "m_" + stem
+    if stem in _RESERVED or stem.startswith(("hsnn_", "__")) or stem.lower().startswith("hypersnn_"):
+        stem = "model_" + stem
+    return stem[:48]
+
+
+def comment_text(text: str) -> str:
+    """Text from a checkpoint made safe for a C comment: printable ASCII, no comment ends."""
+    safe = "".join(ch if 32 <= ord(ch) < 127 else "?" for ch in str(text))
+    return safe.replace("*/", "*?").replace("/*", "/?")[:200]
+
+
+# ----------------------------------------------------------------------- formatting
+
+def c_int(v: int) -> str:
+    v = int(v)
+    if v == -(2**63):
+        return "INT64_MIN"
+    if abs(v) > 2**31 - 1:
+        return f"INT64_C({v})"
+    return str(v)
+
+
+def c_float(v: float) -> str:
+    """A float32 as a decimal literal that parses back to the same bits ('%.9g' always
+    round-trips single precision; hex floats are not C++ before C++17)."""
+    f = np.float32(v)
+    s = f"{float(f):.9g}"
+    if not any(c in s for c in ".en"):
+        s += ".0"
+    assert np.float32(float(s)) == f
+    return s + "f"
+
+
+def c_list(values, per_line: int = 16, indent: str = "    ") -> str:
+    items = [str(v) for v in values]
+    if len(items) <= per_line:
+        return ", ".join(items)
+    lines = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
+    return (",\n" + indent).join(lines)
+
+
+def c_rows(matrix, fmt=c_int) -> str:
+    rows = ["    { " + c_list([fmt(v) for v in row], per_line=16, indent="      ") + " }" for row in matrix]
+    return ",\n".join(rows)
+
+
+_ACC_MAX = {"int32_t": ("2147483647", "LL"), "int64_t": ("INT64_MAX", "ULL")}
+
+
+# ----------------------------------------------------------------------- rendering
+
+def _environment() -> jinja2.Environment:
+    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
+                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                              trim_blocks=False, lstrip_blocks=False, autoescape=False)
+
+
+def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
+    q = model.quantizer
+    input_view = dict(module=env.get_template(InputQuantizer.template).module, prefix=f"{name}_input",
+                      n=q.n_inputs, bits=q.bits, ctype=q.ctype, qmax=c_int(q.qmax),
+                      qmax_f=c_float(np.float32(q.qmax)),
+                      scale=c_list([c_float(s) for s in q.scale], per_line=8))
+    views = []
+    previous = "xq"
+    for i, layer in enumerate(model.hidden):
+        acc = layer.acc_ctype
+        acc_max, suffix = _ACC_MAX[acc]
+        views.append(dict(
+            module=env.get_template(SpikingLinear.template).module, kind="spiking",
+            prefix=f"{name}_l{i}", index=i, n_in=layer.n_in, n_out=layer.n_out, T=layer.T,
+            spike_input=layer.input_kind == "spikes",
+            description=("spike input (Algorithm 2): A = sum_t W s_t + T b, integrate-and-fire "
+                         "against T * theta" if layer.input_kind == "spikes" else
+                         "embedding (Algorithm 1): I = W xq + b, integrate-and-fire against theta"),
+            wtype=layer.weight_ctype, acc=acc, acc_max=acc_max, bound_suffix=suffix,
+            current_bound=layer.current_bound(), membrane_bound=layer.membrane_bound(),
+            weight=c_rows(layer.weight), bias=c_list([c_int(v) for v in layer.bias]),
+            threshold=c_list([c_int(v) for v in layer.step_threshold]),
+            input=previous, output=f"s{i}"))
+        previous = f"s{i}"
+    out = model.output
+    if isinstance(out, HammingClassifier):
+        if out.dimension > 65535:
+            raise HypersnnError("HDC query dimension above 65535 is not supported")
+        views.append(dict(module=env.get_template(HammingClassifier.template).module,
+                          prefix=f"{name}_hdc", kept=out.kept_bits, dimension=out.dimension,
+                          words=out.words, n_classes=out.n_classes, input=previous,
+                          positions=c_list([str(int(p)) for p in out.positions]),
+                          labels=c_rows(out.packed_labels, fmt=lambda v: f"UINT32_C(0x{int(v):08X})")))
+    elif isinstance(out, IntegerReadout):
+        acc = out.acc_ctype
+        acc_max, suffix = _ACC_MAX[acc]
+        views.append(dict(module=env.get_template(IntegerReadout.template).module,
+                          prefix=f"{name}_out", n_in=out.n_in, n_classes=out.n_classes, T=out.T,
+                          wtype=out.weight_ctype, acc=acc, acc_max=acc_max, bound_suffix=suffix,
+                          current_bound=out.current_bound(), weight=c_rows(out.weight),
+                          bias=c_list([c_int(v) for v in out.bias]), input=previous))
+    else:  # pragma: no cover - the checkpoint validator admits no other output
+        raise HypersnnError(f"unsupported output layer {type(out).__name__}")
+    return input_view, views
+
+
+def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dict[str, str]:
+    """{file name: text} for the exported directory: NAME.h and the runtime header."""
+    check_name(name)
+    if not isinstance(model, IntegerModel):
+        raise HypersnnError("exporting FP32 (mlp-fp32) models is not supported by this version; "
+                            "export a spiking configuration")
+    env = _environment()
+    input_view, views = _layer_views(env, model, name)
+    ctx = dict(name=name, NAME=name.upper(), guard=f"HYPERSNN_MODEL_{name.upper()}_H",
+               version=__version__, source=comment_text(source),
+               task=comment_text(model.info.get("task", "")),
+               config=comment_text(model.info.get("config", "")),
+               input_bits=model.quantizer.bits, weight_bits=model.hidden[0].weight_bits,
+               T=model.T, n_inputs=model.n_inputs, n_actions=model.n_actions,
+               input_ctype=model.quantizer.ctype, trace_fields=model.trace_fields(),
+               layers=[input_view, *views], input_layer=input_view, network_layers=views,
+               spiking_layers=[v for v in views if v.get("kind") == "spiking"])
+    header = env.get_template("model.h.j2").render(ctx)
+    header = re.sub(r"\n{3,}", "\n\n", header)
+    runtime = (runtime_dir() / RUNTIME_HEADER).read_text()
+    return {f"{name}.h": header, RUNTIME_HEADER: runtime}
+
+
+def render_shim(model: IntegerModel, name: str) -> str:
+    fields = model.trace_fields()
+    return _environment().get_template("verify_shim.c.j2").render(
+        name=name, NAME=name.upper(), trace_fields=fields, trace_len=sum(f.size for f in fields))
+
+
+def write_files(files: dict[str, str], out_dir: str | os.PathLike) -> list[Path]:
+    """Write every file or none: stage in a temporary directory beside out_dir, then move
+    each file into place with an atomic rename."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise HypersnnError(f"--out {out_dir}: exists and is not a directory")
+    parent = out.parent if str(out.parent) else Path(".")
+    parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
+    try:
+        for fname, text in files.items():
+            (stage / fname).write_text(text)
+        out.mkdir(exist_ok=True)
+        written = []
+        for fname in files:
+            os.replace(stage / fname, out / fname)
+            written.append(out / fname)
+        return written
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def export(model_path: str | os.PathLike, out_dir: str | os.PathLike, name: str | None = None) -> list[Path]:
+    from .checkpoint import load  # late import: checkpoint pulls in torch
+
+    name = check_name(name) if name is not None else default_name(model_path)
+    model = load(model_path)
+    files = render(model, name, source=Path(model_path).name)
+    return write_files(files, out_dir)

@@ -1,0 +1,169 @@
+"""The bit-exact Python reference of a converted model: the specification the C follows.
+
+`IntegerModel` is the HyperSNN network (input quantizer, spiking layers, HDC or integer
+readout); after the one input scaling step it computes with integers only. `FloatModel`
+is an FP32 network (the MLP baseline, or a checkpoint's float parameters) with the same
+interface. Both offer batched versions (`act_batch`, `trace_batch`) for closed-loop and
+random-input verification, and single-observation `act` / `trace`.
+
+A trace is an ordered dict of the intermediates, named as in the generated C trace struct
+(`trace_fields()` is the one list of names, shapes and C types both sides use).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .layers import (FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout,
+                     SpikingLinear)
+
+
+@dataclass(frozen=True)
+class TraceField:
+    name: str
+    shape: tuple[int, ...]  # per observation; () for a scalar
+    ctype: str
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape, dtype=np.int64)) if self.shape else 1
+
+
+def _single(trace: dict[str, np.ndarray]) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for k, v in trace.items():
+        out[k] = int(v[0]) if v.ndim == 1 else v[0]
+    return out
+
+
+class IntegerModel:
+    kind = "integer"
+
+    def __init__(self, quantizer: InputQuantizer, hidden: list[SpikingLinear],
+                 output: HammingClassifier | IntegerReadout, info: dict | None = None):
+        self.quantizer = quantizer
+        self.hidden = list(hidden)
+        self.output = output
+        self.info = dict(info or {})
+
+    @property
+    def n_inputs(self) -> int:
+        return self.quantizer.n_inputs
+
+    @property
+    def n_actions(self) -> int:
+        return self.output.n_classes
+
+    @property
+    def T(self) -> int:
+        return self.hidden[0].T
+
+    @property
+    def layers(self) -> list:
+        return [self.quantizer, *self.hidden, self.output]
+
+    def trace_fields(self) -> list[TraceField]:
+        f = [TraceField("input_q", (self.n_inputs,), self.quantizer.ctype)]
+        for i, layer in enumerate(self.hidden):
+            f += [TraceField(f"layer{i}_current", (layer.n_out,), layer.acc_ctype),
+                  TraceField(f"layer{i}_spikes", (layer.T * layer.n_out,), "uint8_t"),
+                  TraceField(f"layer{i}_counts", (layer.n_out,), "uint8_t")]
+        if isinstance(self.output, HammingClassifier):
+            f += [TraceField("query", (self.output.words,), "uint32_t"),
+                  TraceField("distances", (self.output.n_classes,), "uint32_t")]
+        else:
+            f += [TraceField("output_current", (self.output.n_classes,), self.output.acc_ctype)]
+        f.append(TraceField("action", (), "int32_t"))
+        return f
+
+    def trace_q_batch(self, xq: np.ndarray) -> dict[str, np.ndarray]:
+        """Trace from already-quantized integer inputs [N, n_inputs]."""
+        xq = np.asarray(xq, dtype=np.int64)
+        tr: dict[str, np.ndarray] = {"input_q": xq}
+        x: np.ndarray = xq
+        for i, layer in enumerate(self.hidden):
+            cur, spikes, counts = layer.forward(x)
+            tr[f"layer{i}_current"] = cur
+            tr[f"layer{i}_spikes"] = spikes.reshape(spikes.shape[0], -1)
+            tr[f"layer{i}_counts"] = counts
+            x = spikes
+        if isinstance(self.output, HammingClassifier):
+            query, dist, action = self.output.forward(x)
+            tr["query"] = query
+            tr["distances"] = dist
+        else:
+            acc, action = self.output.forward(x)
+            tr["output_current"] = acc
+        tr["action"] = action
+        return tr
+
+    def trace_batch(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        return self.trace_q_batch(self.quantizer.forward(np.atleast_2d(obs)))
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        return self.trace_batch(obs)["action"]
+
+    def act_q_batch(self, xq: np.ndarray) -> np.ndarray:
+        return self.trace_q_batch(np.atleast_2d(xq))["action"]
+
+    def trace(self, obs) -> dict[str, object]:
+        return _single(self.trace_batch(np.asarray(obs, dtype=np.float32).reshape(1, -1)))
+
+    def act(self, obs) -> int:
+        return int(self.act_batch(np.asarray(obs, dtype=np.float32).reshape(1, -1))[0])
+
+    def act_q(self, xq) -> int:
+        return int(self.act_q_batch(np.asarray(xq, dtype=np.int64).reshape(1, -1))[0])
+
+
+class FloatModel:
+    """FP32 network: FloatLinear layers, the last one without activation (Q-values)."""
+
+    kind = "float"
+
+    def __init__(self, layers: list[FloatLinear], info: dict | None = None):
+        self.float_layers = list(layers)
+        self.info = dict(info or {})
+
+    @property
+    def n_inputs(self) -> int:
+        return self.float_layers[0].n_in
+
+    @property
+    def n_actions(self) -> int:
+        return self.float_layers[-1].n_out
+
+    @property
+    def layers(self) -> list:
+        return list(self.float_layers)
+
+    def trace_fields(self) -> list[TraceField]:
+        f = [TraceField("input", (self.n_inputs,), "float")]
+        for i, layer in enumerate(self.float_layers):
+            f += [TraceField(f"layer{i}_pre", (layer.n_out,), "float"),
+                  TraceField(f"layer{i}_out", (layer.n_out,), "float")]
+        f.append(TraceField("action", (), "int32_t"))
+        return f
+
+    def trace_batch(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        x = np.asarray(np.atleast_2d(obs), dtype=np.float32)
+        tr: dict[str, np.ndarray] = {"input": x}
+        for i, layer in enumerate(self.float_layers):
+            z, x = layer.forward(x)
+            tr[f"layer{i}_pre"] = z
+            tr[f"layer{i}_out"] = x
+        # NaN never wins; ties (and all-NaN rows) go to the lowest index.
+        q = np.where(np.isnan(x), -np.inf, x)
+        tr["action"] = np.argmax(q, axis=1).astype(np.int64)
+        return tr
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        return self.trace_batch(obs)["action"]
+
+    def trace(self, obs) -> dict[str, object]:
+        return _single(self.trace_batch(np.asarray(obs, dtype=np.float32).reshape(1, -1)))
+
+    def act(self, obs) -> int:
+        return int(self.act_batch(np.asarray(obs, dtype=np.float32).reshape(1, -1))[0])

@@ -1,0 +1,522 @@
+"""Training: DQN teacher -> tiny clamp-and-quantize student -> 8-bit SNN -> HDC output.
+
+Stages (docs/training.md gives the measurements behind the choice):
+1. teacher  Stable-Baselines3 DQN trains a float MLP (task.teacher: 256x256 for CartPole)
+            on the shaped training reward; it stops once its greedy policy reaches the step
+            cap on every validation episode (the tiny Table 1 network trained directly by
+            DQN learns only on some seeds).
+2. student  The paper's network (task.hidden) with the clamp-and-quantize activation is
+            distilled from the teacher's greedy actions by DAgger: it acts in the
+            environment, the teacher labels the states it visits, and it is trained on
+            all labelled states (cross-entropy weighted by the teacher's Q-value gap, so
+            the states where the action matters count most).
+3. snn      Quantization-aware fine-tuning with exactly the integer model's quantizers
+            (8-bit input, per-neuron integer thresholds, 8-bit weights), then conversion to
+            the integer SNN with an integer readout.
+4. hdc      Class hypervectors by Algorithm 3 (majority rule) from the SNN's query vectors
+            on visited states, grouped by the teacher's action; pruned to the positions
+            where labels differ; then the hidden layers are fine-tuned towards the labels
+            (the HDC readout is a fixed linear map of the spikes) and the labels recomputed.
+Every stage is evaluated on validation seeds; the best round of each stage is kept. The
+final model is evaluated on the test seeds 0..99 (what `verify` uses by default).
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+import time
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from . import __version__
+from .checkpoint import FORMAT, FORMAT_VERSION, build_model
+from .convert import convert_hidden, convert_readout, hdc_labels, hdc_mask, input_scale
+from .errors import HypersnnError
+from .reference import IntegerModel
+from .rollout import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, make_vector_env, run_episodes
+from .tasks import Task, get_task
+
+
+HDC_VOTE_WEIGHT = float(__import__("os").environ.get("HV", "0"))
+HDC_EPOCHS = int(__import__("os").environ.get("HE", "8"))
+HDC_LR = float(__import__("os").environ.get("HL", "1e-2"))
+# ----------------------------------------------------------------------------- torch parts
+
+class _CQ(torch.autograd.Function):
+    """Clamp-and-quantize: floor(clamp(z, 0, 1) * T) / T, straight-through gradient clipped
+    to [-1, 1] (clamp zeroes it outside [0, 1])."""
+
+    @staticmethod
+    def forward(ctx, z, T):
+        ctx.save_for_backward(z)
+        return torch.floor(torch.clamp(z, 0.0, 1.0) * T) / T
+
+    @staticmethod
+    def backward(ctx, g):
+        (z,) = ctx.saved_tensors
+        return g.clamp(-1.0, 1.0) * ((z >= 0) & (z <= 1)).to(g.dtype), None
+
+
+def _ste_round(x: torch.Tensor) -> torch.Tensor:
+    return x + (torch.round(x) - x).detach()
+
+
+class _SpikeTrain(torch.autograd.Function):
+    """The IF spike train for a constant normalised drive z = I / theta:
+    s_t = floor((t+1) zc) - floor(t zc), zc = clamp(z, 0, 1), exactly the integer IF loop.
+    Gradient: straight-through, as for CQ."""
+
+    @staticmethod
+    def forward(ctx, z, T):
+        ctx.save_for_backward(z)
+        zc = torch.clamp(z, 0.0, 1.0)
+        t = torch.arange(T + 1, dtype=z.dtype, device=z.device).view(1, T + 1, 1)
+        counts = torch.floor(t * zc.unsqueeze(1))
+        return counts[:, 1:] - counts[:, :-1]
+
+    @staticmethod
+    def backward(ctx, g):
+        (z,) = ctx.saved_tensors
+        inside = ((z >= 0) & (z <= 1)).to(g.dtype)
+        return g.clamp(-1.0, 1.0).sum(dim=1) * inside / g.shape[1], None
+
+
+@dataclass
+class QuantSpec:
+    scale: torch.Tensor  # float32 input scale s
+    input_bits: int
+    weight_bits: int
+
+
+class PolicyNet(nn.Module):
+    """The paper's network in float form: Linear + CQ per hidden layer, then a linear output.
+    With `quant`, every layer uses the integer model's quantizers (fake quantization), so
+    the forward pass is the integer model up to float rounding."""
+
+    def __init__(self, n_in: int, hidden: tuple[int, ...], n_out: int, T: int):
+        super().__init__()
+        widths = [n_in, *hidden]
+        self.hidden = nn.ModuleList(nn.Linear(widths[i], widths[i + 1]) for i in range(len(hidden)))
+        self.out = nn.Linear(widths[-1], n_out)
+        self.T = T
+        self.quant: QuantSpec | None = None
+        # Inputs are divided by their spread (set from data) so that the optimiser sees
+        # weights of order one; the factor is folded into the first layer's weights.
+        self.register_buffer("input_gain", torch.ones(n_in))
+
+    def raw_first_weight(self) -> torch.Tensor:
+        """First-layer weights acting on the raw observation."""
+        return self.hidden[0].weight * self.input_gain.view(1, -1)
+
+    def _layer_params(self, i: int, layer: nn.Linear):
+        w, b = layer.weight, layer.bias
+        if i == 0:
+            w = self.raw_first_weight()
+        if self.quant is None:
+            return w, b, None
+        if i == 0:
+            w = w / self.quant.scale.view(1, -1)
+        qmax = 2 ** (self.quant.weight_bits - 1) - 1
+        with torch.no_grad():
+            f = torch.maximum(w.abs().amax(dim=1), b.abs())
+            theta = torch.clamp(torch.floor(qmax / f), 1, 2**20)
+        wq = torch.clamp(_ste_round(w * theta[:, None]), -qmax, qmax)
+        bq = torch.clamp(_ste_round(b * theta), -qmax, qmax)
+        return wq, bq, theta
+
+    def quantize_input(self, x: torch.Tensor) -> torch.Tensor:
+        if self.quant is None:
+            return x
+        qmax = 2 ** (self.quant.input_bits - 1) - 1
+        return torch.clamp(torch.floor(x * self.quant.scale), -qmax, qmax)
+
+    def hidden_drive(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Normalised drives z (firing at z >= 1) of every hidden layer."""
+        a = self.quantize_input(x)
+        zs = []
+        for i, layer in enumerate(self.hidden):
+            w, b, theta = self._layer_params(i, layer)
+            z = a @ w.T + b
+            if theta is not None:
+                z = z / theta
+            zs.append(z)
+            a = _CQ.apply(z, self.T)
+        return zs
+
+    def readout(self, a: torch.Tensor) -> torch.Tensor:
+        if self.quant is None:
+            return self.out(a)
+        qmax = 2 ** (self.quant.weight_bits - 1) - 1
+        w, b = self.out.weight, self.out.bias
+        with torch.no_grad():
+            factor = qmax / torch.maximum(w.abs().max(), b.abs().max())
+        return (torch.clamp(_ste_round(w * factor), -qmax, qmax) @ a.T).T \
+            + torch.clamp(_ste_round(b * factor), -qmax, qmax)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        z = self.hidden_drive(x)[-1]
+        return self.readout(_CQ.apply(z, self.T))
+
+    def spike_query(self, x: torch.Tensor) -> torch.Tensor:
+        """The flattened last spike train (position t * width + j), as the HDC layer sees it."""
+        z = self.hidden_drive(x)[-1]
+        return _SpikeTrain.apply(z, self.T).reshape(z.shape[0], -1)
+
+
+class HDCReadout(nn.Module):
+    """Soft Hamming distance to fixed binary labels over the kept positions, as logits:
+    -beta * d_c with d_c = sum_k |q_k - L_ck|, a linear map of q for binary labels."""
+
+    def __init__(self, labels: np.ndarray, mask: np.ndarray):
+        super().__init__()
+        L = torch.as_tensor(labels, dtype=torch.float32)
+        m = torch.as_tensor(mask, dtype=torch.float32)
+        self.register_buffer("w", (2 * L - 1) * m)
+        self.register_buffer("c", (L * m).sum(dim=1))
+        self.log_beta = nn.Parameter(torch.tensor(1.0))
+
+    def forward(self, q: torch.Tensor) -> torch.Tensor:
+        # -d_c = q . (2L-1) m - sum(L m)
+        return self.log_beta.exp() * (q @ self.w.T - self.c)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+class _ShapedReward(gym.Wrapper):
+    def __init__(self, env, shaping):
+        super().__init__(env)
+        self._shaping = shaping
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, self._shaping(obs, reward), terminated, truncated, info
+
+
+def _versions() -> dict[str, str]:
+    import stable_baselines3
+
+    return {"hypersnn_codegen": __version__, "torch": torch.__version__, "gymnasium": gym.__version__,
+            "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__,
+            "python": sys.version.split()[0]}
+
+
+def _progress(total: int, desc: str, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step" if total > 1000 else "it",
+                disable=not enabled, dynamic_ncols=True, leave=True, file=sys.stderr)
+
+
+class _Teacher:
+    def __init__(self, q_net: nn.Module):
+        self.q_net = q_net
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return self.q_net(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.q_values(obs).argmax(axis=1)
+
+
+def _validate(policy, task: Task, seed: int, episodes: int) -> tuple[float, float]:
+    r, _ = run_episodes(policy, task.env_id, episodes, VALIDATION_SEED_BASE + 1000 * seed, task.eval_max_steps)
+    return float(r.mean()), float(r.std())
+
+
+# ----------------------------------------------------------------------------- stage 1
+
+def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log) -> tuple[_Teacher, dict]:
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    cfg = dict(task.teacher)
+    n_envs = cfg.pop("n_envs", 1)
+    net_arch = cfg.pop("net_arch")
+    wrapper = (lambda e: _ShapedReward(e, task.shaping)) if task.shaping else None
+    env = make_vec_env(task.env_id, n_envs=n_envs, seed=TRAIN_SEED_BASE + 1000 * seed, wrapper_class=wrapper)
+    dqn = DQN("MlpPolicy", env, policy_kwargs=dict(net_arch=net_arch), seed=seed, device="cpu",
+              verbose=0, **cfg)
+    teacher = _Teacher(dqn.q_net)
+    best = {"reward": -np.inf, "state": None, "step": 0}
+    every = 2000
+
+    class Callback(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.bar = _progress(timesteps, "teacher DQN", progress)
+            self.next_check = cfg["learning_starts"] + every
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.training_env.num_envs)
+            if self.num_timesteps < self.next_check:
+                return True
+            self.next_check += every
+            mean, _ = _validate(teacher.act, task, seed, 16)
+            self.bar.set_postfix(val_reward=f"{mean:.0f}")
+            if mean > best["reward"]:
+                best.update(reward=mean, state=copy.deepcopy(dqn.q_net.state_dict()), step=self.num_timesteps)
+            return mean < task.eval_max_steps  # solved: every validation episode hit the cap
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    dqn.learn(total_timesteps=timesteps, callback=Callback())
+    if best["state"] is not None:
+        dqn.q_net.load_state_dict(best["state"])
+    env.close()
+    mean, std = _validate(teacher.act, task, seed, 32)
+    log(f"teacher: DQN {net_arch} after {dqn.num_timesteps} steps (best at {best['step']}): "
+        f"validation reward {mean:.1f} +- {std:.1f}")
+    return teacher, {"name": "teacher", "description": f"SB3 DQN float MLP {net_arch}",
+                     "env_steps": int(dqn.num_timesteps), "reward_mean": mean, "reward_std": std}
+
+
+# ----------------------------------------------------------------------------- stages 2-4
+
+class _Dataset:
+    """Teacher-labelled states (DAgger aggregate)."""
+
+    def __init__(self):
+        self.obs: list[np.ndarray] = []
+
+    def add(self, obs: np.ndarray):
+        self.obs.append(np.asarray(obs, dtype=np.float32))
+
+    def tensors(self, teacher: _Teacher):
+        obs = np.concatenate(self.obs)
+        q = teacher.q_values(obs)
+        target = q.argmax(axis=1)
+        srt = np.sort(q, axis=1)
+        gap = srt[:, -1] - srt[:, -2]
+        weight = gap / max(float(gap.mean()), 1e-8)
+        return (torch.as_tensor(obs), torch.as_tensor(target, dtype=torch.long),
+                torch.as_tensor(np.clip(weight, 0.0, 10.0), dtype=torch.float32))
+
+
+def _collect(policy, task: Task, rng: np.random.Generator, n_envs: int, epsilon: float) -> np.ndarray:
+    """States visited by `policy` with epsilon-random actions, from fresh training seeds."""
+    seen: list[np.ndarray] = []
+    n_act = gym.make(task.env_id).action_space.n
+
+    def act(obs):
+        a = policy(obs)
+        flip = rng.random(len(a)) < epsilon
+        return np.where(flip, rng.integers(0, n_act, len(a)), a)
+
+    run_episodes(act, task.env_id, n_envs, int(rng.integers(TRAIN_SEED_BASE, VALIDATION_SEED_BASE)),
+                 task.eval_max_steps, on_step=lambda o, a: seen.append(o.copy()))
+    return np.concatenate(seen)
+
+
+def _cross_entropy(logits_fn):
+    def loss(obs, target, weight):
+        return (nn.functional.cross_entropy(logits_fn(obs), target, reduction="none") * weight).mean()
+    return loss
+
+
+def _fit(loss_fn, params, data, epochs: int, lr: float, gen: torch.Generator, batch: int = 512):
+    obs, target, weight = data
+    opt = torch.optim.Adam(params, lr=lr)
+    n = obs.shape[0]
+    for _ in range(epochs):
+        perm = torch.randperm(n, generator=gen)
+        for s in range(0, n, batch):
+            idx = perm[s:s + batch]
+            loss = loss_fn(obs[idx], target[idx], weight[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+
+
+def _torch_policy(fn):
+    def policy(obs):
+        with torch.no_grad():
+            return fn(torch.as_tensor(obs, dtype=torch.float32)).argmax(dim=1).numpy()
+    return policy
+
+
+def _integer_model(net: PolicyNet, task: Task, scale: np.ndarray, T: int, bits: int,
+                   hdc: tuple[np.ndarray, np.ndarray] | None) -> IntegerModel:
+    ck = _checkpoint_dict(net, task, scale, T, bits, hdc, config="snn8-hdc" if hdc else "snn8",
+                          metadata={})
+    return build_model(ck)
+
+
+def _float_layers(net: PolicyNet):
+    weights = [net.raw_first_weight()] + [l.weight for l in net.hidden[1:]]
+    return [(w.detach().numpy().astype(np.float64), l.bias.detach().numpy().astype(np.float64))
+            for w, l in zip(weights, net.hidden)]
+
+
+def _checkpoint_dict(net: PolicyNet, task: Task, scale: np.ndarray, T: int, bits: int,
+                     hdc, config: str, metadata: dict) -> dict:
+    hidden = convert_hidden(_float_layers(net), scale, T, bits, bits)
+    t32 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
+    t64 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.int64))  # noqa: E731
+    ck = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "task": task.env_id, "config": config,
+        "architecture": {"n_inputs": net.hidden[0].in_features, "hidden": list(task.hidden),
+                         "n_actions": int(net.out.out_features), "output": "hdc" if hdc else "readout"},
+        "activation": "cq", "T": T, "input_bits": bits, "weight_bits": bits,
+        "input_range": t32(task.input_range), "input_scale": t32(scale),
+        "float_params": {"hidden": [{"weight": t32(w), "bias": t32(b)} for w, b in _float_layers(net)],
+                         "output": {"weight": t32(net.out.weight.detach()), "bias": t32(net.out.bias.detach())}},
+        "int_params": {"hidden": [{"weight": t64(l.weight), "bias": t64(l.bias), "threshold": t64(l.threshold)}
+                                  for l in hidden], "readout": None},
+        "hdc": None,
+        "metadata": metadata,
+    }
+    if hdc:
+        labels, mask = hdc
+        ck["hdc"] = {"labels": torch.as_tensor(labels, dtype=torch.uint8),
+                     "mask": torch.as_tensor(mask, dtype=torch.uint8)}
+    else:
+        ro = convert_readout(net.out.weight.detach().numpy(), net.out.bias.detach().numpy(), T, bits)
+        ck["int_params"]["readout"] = {"weight": t64(ro.weight), "bias": t64(ro.bias)}
+    return ck
+
+
+def _queries(model: IntegerModel, obs: np.ndarray) -> np.ndarray:
+    last = len(model.hidden) - 1
+    return model.trace_batch(obs)[f"layer{last}_spikes"]
+
+
+def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T: int = 1,
+          bits: int = 8, progress: bool = True, log=print, command: str = "") -> dict:
+    """Run every stage and write the checkpoint to `out`; returns the checkpoint dict."""
+    task = get_task(env_id)
+    if not 1 <= T <= 64:
+        raise HypersnnError(f"--T {T}: expected 1..64")
+    timesteps = task.timesteps if timesteps is None else timesteps
+    if timesteps < 1:
+        raise HypersnnError(f"--timesteps {timesteps}: expected a positive number")
+    t0 = time.time()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny networks: threads cost more than they give, and 1 is deterministic
+    try:
+        torch.manual_seed(seed)
+        rng = np.random.default_rng(seed)
+        gen = torch.Generator().manual_seed(seed)
+        teacher, teacher_stage = train_teacher(task, seed, timesteps, progress, log)
+        stages = [teacher_stage]
+
+        probe = gym.make(task.env_id)
+        n_in, n_act = int(probe.observation_space.shape[0]), int(probe.action_space.n)
+        scale = input_scale(np.asarray(task.input_range), bits)
+        net = PolicyNet(n_in, task.hidden, n_act, T)
+        data = _Dataset()
+        data.add(_collect(teacher.act, task, rng, 32, epsilon=0.1))
+        spread = np.concatenate(data.obs).std(axis=0)
+        net.input_gain.copy_(torch.as_tensor(1.0 / np.maximum(spread, 1e-6), dtype=torch.float32))
+        rounds = {"student": 8, "snn": 6, "hdc": 6}
+        bar = _progress(sum(rounds.values()), "student", progress)
+
+        def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
+            best = (-np.inf, None, None)
+            for r in range(rounds[name]):
+                _fit(loss_fn, params(), data.tensors(teacher), epochs, lr, gen)
+                extra = after_round() if after_round else None
+                policy = policy_fn()
+                mean, std = _validate(policy, task, seed, 32)
+                bar.update(1)
+                bar.set_postfix(stage=name, val_reward=f"{mean:.0f}")
+                if mean > best[0]:
+                    best = (mean, (copy.deepcopy(net.state_dict()), extra), std)
+                if mean >= task.eval_max_steps:
+                    break  # every validation episode reached the cap; more rounds add nothing
+                data.add(_collect(policy, task, rng, 16, epsilon=0.05))
+            net.load_state_dict(best[1][0])
+            return best[0], best[2], best[1][1]
+
+        # stage 2: float student with the clamp-and-quantize activation
+        mean, std, _ = run_stage("student", _cross_entropy(net), net.parameters, lambda: _torch_policy(net), 4, 1e-2)
+        stages.append({"name": "student", "description": f"float Fc{list(task.hidden)} + CQ(T={T}), distilled",
+                       "reward_mean": mean, "reward_std": std})
+        log(f"student: float CQ network {list(task.hidden)}: validation reward {mean:.1f} +- {std:.1f}")
+
+        # stage 3: quantization-aware fine-tuning, then the integer SNN with integer readout
+        net.quant = QuantSpec(torch.as_tensor(scale), bits, bits)
+        mean, std, _ = run_stage("snn", _cross_entropy(net), net.parameters,
+                                 lambda: _integer_model(net, task, scale, T, bits, None).act_batch, 3, 3e-3)
+        stages.append({"name": "snn", "description": f"{bits}-bit input + {bits}-bit SNN (T={T}), integer readout",
+                       "reward_mean": mean, "reward_std": std})
+        log(f"snn: {bits}-bit integer SNN: validation reward {mean:.1f} +- {std:.1f}")
+
+        # stage 4: HDC labels (Algorithm 3), pruning, fine-tuning towards the labels.
+        # Each round tunes the hidden layers towards the current labels, then recomputes
+        # the labels from the tuned network: the kept model is always "network + the
+        # labels Algorithm 3 gives for it".
+        state = {}
+
+        def make_labels():
+            model = _integer_model(net, task, scale, T, bits, None)
+            obs = np.concatenate(data.obs)
+            queries, classes = _queries(model, obs), teacher.act(obs)
+            labels = hdc_labels(queries, classes, n_act)
+            mask = hdc_mask(labels)
+            if not mask.any():  # degenerate: keep one position so the model stays valid
+                mask[0] = 1
+            state["hdc"] = (labels, mask)
+            # Training target: every position votes for the class it fires most for, so
+            # the fine-tuning makes every neuron discriminative (majority labels alone
+            # would leave the undecided positions without gradient).
+            rates = np.stack([queries[classes == c].mean(axis=0) if np.any(classes == c)
+                              else np.zeros(queries.shape[1]) for c in range(n_act)])
+            code = (rates == rates.max(axis=0, keepdims=True)).astype(np.uint8)
+            state["readout"] = HDCReadout(code, (rates.max(axis=0) > rates.min(axis=0)).astype(np.uint8))
+            width = task.hidden[-1]
+            state["neuron_code"] = torch.as_tensor(
+                code.reshape(n_act, T, width).mean(axis=1) > 0.5, dtype=torch.float32)
+            return state["hdc"]
+
+        make_labels()
+
+        def hdc_loss(obs, target, weight):
+            # the vote itself (soft Hamming distances as logits) ...
+            z = net.hidden_drive(obs)[-1]
+            vote = state["readout"](_SpikeTrain.apply(z, T).reshape(z.shape[0], -1))
+            ce = (nn.functional.cross_entropy(vote, target, reduction="none") * weight).mean()
+            # ... and every neuron, on its own, firing for the class its label position
+            # votes for: a logistic loss on its drive around the firing threshold
+            code = state["neuron_code"][target]  # [N, width] in {0, 1}
+            margin = (2 * code - 1) * (z - 1.0) * 4.0
+            return HDC_VOTE_WEIGHT * ce + (nn.functional.softplus(-margin).mean(dim=1) * weight).mean()
+
+        mean, std, hdc = run_stage(
+            "hdc", hdc_loss,
+            lambda: list(net.hidden.parameters()) + [state["readout"].log_beta],
+            lambda: _integer_model(net, task, scale, T, bits, state["hdc"]).act_batch,
+            HDC_EPOCHS, HDC_LR, after_round=make_labels)
+        bar.close()
+        stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, {int(hdc[1].sum())} of "
+                       f"{hdc[1].size} positions kept", "reward_mean": mean, "reward_std": std})
+        log(f"hdc: SNN + HDC ({int(hdc[1].sum())}/{hdc[1].size} positions kept): validation reward "
+            f"{mean:.1f} +- {std:.1f}")
+
+        final = _integer_model(net, task, scale, T, bits, hdc)
+        rewards, _ = run_episodes(final.act_batch, task.env_id, 100, 0, task.eval_max_steps)
+        wall = time.time() - t0
+        metadata = {
+            "seed": seed, "timesteps": timesteps, "teacher_env_steps": teacher_stage["env_steps"],
+            "wall_time_s": round(wall, 1),
+            "eval_reward_mean": float(rewards.mean()), "eval_reward_std": float(rewards.std()),
+            "eval_episodes": 100, "eval_seed": 0, "eval_max_steps": task.eval_max_steps,
+            "stages": stages, "versions": _versions(), "command": command,
+        }
+        ck = _checkpoint_dict(net, task, scale, T, bits, hdc, config=f"snn{bits}-hdc", metadata=metadata)
+        from .checkpoint import save
+
+        save(ck, out)
+        log(f"test: {rewards.mean():.1f} +- {rewards.std():.1f} over 100 episodes (seeds from 0, "
+            f"cap {task.eval_max_steps}); wall time {wall:.1f} s; wrote {out}")
+        return ck
+    finally:
+        torch.set_num_threads(threads)
+

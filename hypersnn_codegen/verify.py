@@ -1,0 +1,267 @@
+"""Verification: the exported C, compiled on the host, against the Python reference.
+
+The C is compiled with gcc (-std=c99 -O2 -Wall -Wextra -Wpedantic -Werror) into a shared
+library with a small batch shim and loaded through cffi. In the closed loop the C chooses
+every action; at every step its action entries and its whole trace are compared with the
+reference. Then both see random and edge-value observations. Equal means equal integers.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cffi
+import numpy as np
+
+from .codegen import render, render_shim, write_files
+from .errors import HypersnnError
+from .reference import IntegerModel
+
+CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+
+_CDEF = """
+int hsnn_shim_trace_len(void);
+void hsnn_shim_act(const float *obs, int32_t *actions, size_t n);
+void hsnn_shim_act_q(const int32_t *xq, int32_t *actions, size_t n);
+void hsnn_shim_trace(const float *obs, int64_t *out, size_t n);
+"""
+
+
+def find_compiler(cc: str | None = None) -> str:
+    cc = cc or os.environ.get("CC") or "gcc"
+    path = shutil.which(cc)
+    if path is None:
+        raise HypersnnError(f"C compiler {cc!r} not found (install gcc, or set CC)")
+    return path
+
+
+class CompiledModel:
+    """The exported C of one model, compiled into a shared library and loaded via cffi."""
+
+    def __init__(self, model: IntegerModel, name: str = "model", cc: str | None = None,
+                 extra_flags: tuple[str, ...] = ()):
+        self.model = model
+        self.fields = model.trace_fields()
+        self.trace_len = sum(f.size for f in self.fields)
+        self.compiler = find_compiler(cc)
+        self.flags = [*CFLAGS, *extra_flags]
+        with tempfile.TemporaryDirectory(prefix="hypersnn-verify-") as tmp:
+            write_files(render(model, name), tmp)
+            shim = Path(tmp) / "shim.c"
+            shim.write_text(render_shim(model, name))
+            so = Path(tmp) / "libmodel.so"
+            cmd = [self.compiler, *self.flags, "-fPIC", "-shared", "-I", tmp, "-o", str(so), str(shim)]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                first = next((l for l in proc.stderr.splitlines() if "error" in l), proc.stderr.strip()[:300])
+                raise HypersnnError(f"the generated C did not compile with {' '.join(cmd[:1] + self.flags)}: {first}")
+            self.ffi = cffi.FFI()
+            self.ffi.cdef(_CDEF)
+            self.lib = self.ffi.dlopen(str(so))  # the mapping survives the file's deletion
+        if self.lib.hsnn_shim_trace_len() != self.trace_len:
+            raise HypersnnError("internal error: C trace layout differs from the reference")
+
+    def _ptr(self, ctype: str, a: np.ndarray):
+        return self.ffi.cast(ctype, self.ffi.from_buffer(a))
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.ascontiguousarray(obs, dtype=np.float32).reshape(-1, self.model.n_inputs)
+        out = np.empty(obs.shape[0], dtype=np.int32)
+        self.lib.hsnn_shim_act(self._ptr("float *", obs), self._ptr("int32_t *", out), obs.shape[0])
+        return out.astype(np.int64)
+
+    def act_q_batch(self, xq: np.ndarray) -> np.ndarray:
+        xq = np.ascontiguousarray(xq, dtype=np.int32).reshape(-1, self.model.n_inputs)
+        out = np.empty(xq.shape[0], dtype=np.int32)
+        self.lib.hsnn_shim_act_q(self._ptr("int32_t *", xq), self._ptr("int32_t *", out), xq.shape[0])
+        return out.astype(np.int64)
+
+    def trace_batch(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        obs = np.ascontiguousarray(obs, dtype=np.float32).reshape(-1, self.model.n_inputs)
+        n = obs.shape[0]
+        flat = np.empty((n, self.trace_len), dtype=np.int64)
+        self.lib.hsnn_shim_trace(self._ptr("float *", obs), self._ptr("int64_t *", flat), n)
+        out, pos = {}, 0
+        for f in self.fields:
+            out[f.name] = flat[:, pos:pos + f.size].reshape((n, *f.shape)) if f.shape else flat[:, pos]
+            pos += f.size
+        return out
+
+
+@dataclass
+class Comparison:
+    """Mismatch bookkeeping: a sample mismatches if any field or action entry differs."""
+
+    samples: int = 0
+    mismatches: int = 0
+    fields: dict[str, int] = field(default_factory=dict)
+    first: dict | None = None
+
+    def add(self, ref: dict[str, np.ndarray], got: dict[str, np.ndarray], obs: np.ndarray) -> None:
+        n = obs.shape[0]
+        bad = np.zeros(n, dtype=bool)
+        for name, r in ref.items():
+            g = got[name]
+            diff = (np.asarray(r, dtype=np.int64) != g).reshape(n, -1).any(axis=1)
+            if diff.any():
+                self.fields[name] = self.fields.get(name, 0) + int(diff.sum())
+                bad |= diff
+        if bad.any() and self.first is None:
+            k = int(np.flatnonzero(bad)[0])
+            self.first = {"obs": [float(v) for v in obs[k]],
+                          "fields": sorted(name for name in ref
+                                           if np.any(np.asarray(ref[name][k], dtype=np.int64) != got[name][k]))}
+        self.samples += n
+        self.mismatches += int(bad.sum())
+
+
+def compare(model: IntegerModel, compiled: CompiledModel, obs: np.ndarray, cmp: Comparison) -> np.ndarray:
+    """Compare trace, act and act_q entries on a batch; returns the C's actions."""
+    ref = model.trace_batch(obs)
+    got = compiled.trace_batch(obs)
+    got["act"] = compiled.act_batch(obs)
+    got["act_q"] = compiled.act_q_batch(ref["input_q"])
+    ref = dict(ref, act=ref["action"], act_q=ref["action"])
+    cmp.add(ref, got, obs)
+    return got["action"]
+
+
+# ------------------------------------------------------------------ test observations
+
+def edge_observations(model: IntegerModel, rng: np.random.Generator, combos: int = 20000) -> np.ndarray:
+    """0, -0.0, the range limits, 10x the range, NaN, +-inf, +-FLT_MAX, denormals, and the
+    observations whose scaled value lands exactly on a quantization step (and one ulp to
+    either side), each alone in every component, then mixed across components."""
+    f32 = np.finfo(np.float32)
+    n = model.n_inputs
+    scale = model.quantizer.scale.astype(np.float32)
+    qmax = model.quantizer.qmax
+    per_input = []
+    for i in range(n):
+        m = np.float32(model.info["input_range"][i]) if "input_range" in model.info else np.float32(qmax / scale[i])
+        vals = [0.0, -0.0, m, -m, 10 * m, -10 * m, np.nan, -np.nan, np.inf, -np.inf, f32.max, -f32.max,
+                f32.tiny, -f32.tiny, f32.smallest_subnormal, -f32.smallest_subnormal, 1e-40, -1e-40,
+                f32.eps, -f32.eps]
+        ks = np.unique(np.concatenate([np.arange(-min(qmax, 300) - 2, min(qmax, 300) + 3),
+                                       [qmax - 1, qmax, qmax + 1, -qmax - 1, -qmax, -qmax + 1]]))
+        steps = (ks.astype(np.float64) / float(scale[i])).astype(np.float32)
+        # nudge to the float whose product with the scale rounds exactly onto k, if any
+        exact = steps.copy()
+        for d in (np.float32(np.inf), np.float32(-np.inf)):
+            cand = np.nextafter(steps, d)
+            hit = (cand * scale[i] == ks.astype(np.float32)) & (steps * scale[i] != ks.astype(np.float32))
+            exact = np.where(hit, cand, exact)
+        vals = np.concatenate([np.array(vals, dtype=np.float32), exact,
+                               np.nextafter(exact, np.float32(np.inf)), np.nextafter(exact, np.float32(-np.inf))])
+        per_input.append(vals.astype(np.float32))
+    rows = []
+    for i, vals in enumerate(per_input):
+        block = np.zeros((len(vals), n), dtype=np.float32)
+        block[:, i] = vals
+        rows.append(block)
+    mixed = np.stack([rng.choice(per_input[i], size=combos) for i in range(n)], axis=1)
+    rows.append(mixed.astype(np.float32))
+    return np.concatenate(rows)
+
+
+def random_observations(model: IntegerModel, rng: np.random.Generator, count: int) -> np.ndarray:
+    """Half uniform within twice the input range, a quarter near quantization steps, a
+    quarter arbitrary float32 bit patterns (NaNs with payloads, infinities, denormals)."""
+    n = model.n_inputs
+    scale = model.quantizer.scale.astype(np.float64)
+    qmax = model.quantizer.qmax
+    m = qmax / scale
+    a = count // 2
+    b = count // 4
+    c = count - a - b
+    uniform = rng.uniform(-2 * m, 2 * m, size=(a, n))
+    k = rng.integers(-qmax - 2, qmax + 3, size=(b, n))
+    near = k / scale + rng.integers(-2, 3, size=(b, n)) * 1e-7 * np.maximum(np.abs(k / scale), 1e-3)
+    bits = rng.integers(0, 2**32, size=(c, n), dtype=np.uint64).astype(np.uint32).view(np.float32)
+    out = np.concatenate([uniform.astype(np.float32), near.astype(np.float32), bits])
+    return out[rng.permutation(count)]
+
+
+# ------------------------------------------------------------------ the command
+
+def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, seed: int = 0,
+           random_inputs: int = 100_000, progress: bool = True, log=print, name: str | None = None) -> dict:
+    import gymnasium as gym
+
+    from .checkpoint import build_model, read
+    from .codegen import default_name
+    from .rollout import run_episodes
+
+    if episodes < 0 or random_inputs < 0:
+        raise HypersnnError("--episodes and --random-inputs must be >= 0")
+    ck = read(model_path)
+    model = build_model(ck)
+    if not isinstance(model, IntegerModel):
+        raise HypersnnError("verify: FP32 (mlp-fp32) models have no C export in this version")
+    task = ck["task"]
+    try:
+        spec = gym.spec(task)
+    except gym.error.Error:
+        raise HypersnnError(f"{model_path}: task {task!r} is not a Gymnasium environment here") from None
+    if max_steps is None:
+        max_steps = int(spec.max_episode_steps or 1000)
+    if max_steps < 1:
+        raise HypersnnError(f"--max-steps {max_steps}: expected >= 1")
+    compiled = CompiledModel(model, name or default_name(model_path))
+    log(f"verify {model_path}: {task}, {ck['config']}, T={ck['T']}; C compiled with "
+        f"{os.path.basename(compiled.compiler)} {' '.join(compiled.flags)}")
+
+    loop = Comparison()
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=episodes * max_steps, desc="closed loop", unit="step", disable=not progress,
+               dynamic_ncols=True, leave=False)
+
+    def policy(obs):
+        actions = compare(model, compiled, obs, loop)
+        bar.update(obs.shape[0])
+        return actions
+
+    t0 = time.perf_counter()
+    rewards, steps = run_episodes(policy, task, episodes, seed, max_steps) if episodes else (np.zeros(0), 0)
+    loop_s = time.perf_counter() - t0
+    bar.close()
+    reward_mean = float(rewards.mean()) if episodes else 0.0
+    reward_std = float(rewards.std()) if episodes else 0.0
+    log(f"closed loop: {episodes} episodes (seeds from {seed}, cap {max_steps}), {steps} steps, "
+        f"{loop.mismatches} mismatches, reward {reward_mean:.2f} +- {reward_std:.2f}")
+
+    rng = np.random.default_rng(seed)
+    edges = edge_observations(model, rng)
+    edge_cmp = Comparison()
+    compare(model, compiled, edges, edge_cmp)
+    rand_cmp = Comparison()
+    t1 = time.perf_counter()
+    chunk = 1 << 16
+    for start in range(0, random_inputs, chunk):
+        compare(model, compiled, random_observations(model, rng, min(chunk, random_inputs - start)), rand_cmp)
+    rand_s = time.perf_counter() - t1
+    log(f"random inputs: {random_inputs} random, {len(edges)} edge values; "
+        f"{rand_cmp.mismatches + edge_cmp.mismatches} mismatches")
+    result = {
+        "model": str(model_path), "task": task, "config": ck["config"], "seed": seed,
+        "max_steps": max_steps, "episodes": episodes, "steps": steps, "mismatches": loop.mismatches,
+        "reward_mean": reward_mean, "reward_std": reward_std,
+        "random_inputs": random_inputs, "random_mismatches": rand_cmp.mismatches,
+        "edge_inputs": int(len(edges)), "edge_mismatches": edge_cmp.mismatches,
+        "mismatched_fields": {k: v for c in (loop, edge_cmp, rand_cmp) for k, v in c.fields.items()},
+        "first_mismatch": loop.first or edge_cmp.first or rand_cmp.first,
+        "compiler": [os.path.basename(compiled.compiler), *compiled.flags],
+        "closed_loop_steps_per_s": steps / loop_s if loop_s > 0 else None,
+        "random_comparisons_per_s": random_inputs / rand_s if rand_s > 0 and random_inputs else None,
+    }
+    total = loop.mismatches + rand_cmp.mismatches + edge_cmp.mismatches
+    log("OK: the C is bit-exact with the reference" if total == 0 else
+        f"FAIL: {total} mismatches (fields: {result['mismatched_fields']})")
+    return result
