@@ -246,6 +246,7 @@ def save(ck: dict, path: str | os.PathLike) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             torch.save(ck, fh)
+        read(tmp)  # what we write must load with weights_only=True and validate
         os.replace(tmp, p)
     except BaseException:
         if os.path.exists(tmp):

@@ -188,11 +188,10 @@ def pack_bits(bits: np.ndarray) -> np.ndarray:
     """[..., K] of 0/1 -> [..., ceil(K/32)] uint32; bit k goes to word k // 32, bit k % 32."""
     k = bits.shape[-1]
     words = (k + 31) // 32
-    padded = np.zeros(bits.shape[:-1] + (words * 32,), dtype=np.uint64)
+    padded = np.zeros(bits.shape[:-1] + (words * 32,), dtype=np.uint8)
     padded[..., :k] = bits
-    weights = (np.uint64(1) << np.arange(32, dtype=np.uint64))
-    packed = (padded.reshape(bits.shape[:-1] + (words, 32)) * weights).sum(axis=-1)
-    return packed.astype(np.uint32)
+    packed = np.packbits(padded, axis=-1, bitorder="little")  # byte b holds bits 8b..8b+7
+    return np.ascontiguousarray(packed).view("<u4").astype(np.uint32)
 
 
 def hamming_classify(query_bits: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -45,6 +45,8 @@ from .tasks import Task, get_task
 HDC_VOTE_WEIGHT = float(__import__("os").environ.get("HV", "0"))
 HDC_EPOCHS = int(__import__("os").environ.get("HE", "8"))
 HDC_LR = float(__import__("os").environ.get("HL", "1e-2"))
+HDC_DAGGER = bool(int(__import__("os").environ.get("HD", "0")))
+HDC_MARGIN = float(__import__("os").environ.get("HM", "4"))
 # ----------------------------------------------------------------------------- torch parts
 
 class _CQ(torch.autograd.Function):
@@ -200,9 +202,10 @@ class _ShapedReward(gym.Wrapper):
 def _versions() -> dict[str, str]:
     import stable_baselines3
 
-    return {"hypersnn_codegen": __version__, "torch": torch.__version__, "gymnasium": gym.__version__,
-            "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__,
-            "python": sys.version.split()[0]}
+    versions = {"hypersnn_codegen": __version__, "torch": torch.__version__, "gymnasium": gym.__version__,
+                "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__,
+                "python": sys.version.split()[0]}
+    return {k: str(v) for k, v in versions.items()}  # torch's is a str subclass pickle would keep
 
 
 def _progress(total: int, desc: str, enabled: bool):
@@ -418,7 +421,7 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
         rounds = {"student": 8, "snn": 6, "hdc": 6}
         bar = _progress(sum(rounds.values()), "student", progress)
 
-        def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
+        def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None, dagger=True):
             best = (-np.inf, None, None)
             for r in range(rounds[name]):
                 _fit(loss_fn, params(), data.tensors(teacher), epochs, lr, gen)
@@ -431,7 +434,8 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
                     best = (mean, (copy.deepcopy(net.state_dict()), extra), std)
                 if mean >= task.eval_max_steps:
                     break  # every validation episode reached the cap; more rounds add nothing
-                data.add(_collect(policy, task, rng, 16, epsilon=0.05))
+                if dagger:
+                    data.add(_collect(policy, task, rng, 16, epsilon=0.05))
             net.load_state_dict(best[1][0])
             return best[0], best[2], best[1][1]
 
@@ -486,14 +490,14 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
             # ... and every neuron, on its own, firing for the class its label position
             # votes for: a logistic loss on its drive around the firing threshold
             code = state["neuron_code"][target]  # [N, width] in {0, 1}
-            margin = (2 * code - 1) * (z - 1.0) * 4.0
+            margin = (2 * code - 1) * (z - 1.0) * HDC_MARGIN
             return HDC_VOTE_WEIGHT * ce + (nn.functional.softplus(-margin).mean(dim=1) * weight).mean()
 
         mean, std, hdc = run_stage(
             "hdc", hdc_loss,
             lambda: list(net.hidden.parameters()) + [state["readout"].log_beta],
             lambda: _integer_model(net, task, scale, T, bits, state["hdc"]).act_batch,
-            HDC_EPOCHS, HDC_LR, after_round=make_labels)
+            HDC_EPOCHS, HDC_LR, after_round=make_labels, dagger=HDC_DAGGER)
         bar.close()
         stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, {int(hdc[1].sum())} of "
                        f"{hdc[1].size} positions kept", "reward_mean": mean, "reward_std": std})

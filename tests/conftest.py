@@ -1,0 +1,70 @@
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "examples" / "cartpole" / "snn8-hdc.pt"
+
+from hypersnn_codegen.layers import (HammingClassifier, InputQuantizer,  # noqa: E402
+                                     IntegerReadout, SpikingLinear)
+from hypersnn_codegen.reference import IntegerModel  # noqa: E402
+
+
+def random_integer_model(rng: np.random.Generator, n_in=None, widths=None, n_classes=None, T=None,
+                         input_bits=8, weight_bits=8, output=None) -> IntegerModel:
+    """A random but valid integer model: weights anywhere in their range, thresholds small
+    enough that neurons fire on some inputs."""
+    n_in = n_in or int(rng.integers(1, 6))
+    widths = widths or [int(rng.integers(1, 7)) for _ in range(int(rng.integers(1, 4)))]
+    n_classes = n_classes or int(rng.integers(2, 5))
+    T = T or int(rng.integers(1, 5))
+    qw = 2 ** (weight_bits - 1) - 1
+    qin = 2 ** (input_bits - 1) - 1
+    quant = InputQuantizer(scale=rng.uniform(5, 60, n_in).astype(np.float32), bits=input_bits)
+    hidden, fan_in, in_max = [], n_in, qin
+    for i, w in enumerate(widths):
+        weight = rng.integers(-qw, qw + 1, (w, fan_in))
+        bias = rng.integers(-qw, qw + 1, w)
+        scale = max(1, int(np.abs(weight).sum(axis=1).mean() * in_max / 4))
+        theta = rng.integers(1, scale + 1, w)
+        hidden.append(SpikingLinear(weight=weight, bias=bias, threshold=theta, T=T,
+                                    input_kind="integer" if i == 0 else "spikes",
+                                    input_max=in_max if i == 0 else 1, weight_bits=weight_bits))
+        fan_in, in_max = w, 1
+    output = output or ("hdc" if rng.random() < 0.6 else "readout")
+    if output == "hdc":
+        D = fan_in * T
+        labels = rng.integers(0, 2, (n_classes, D)).astype(np.uint8)
+        labels[0, 0], labels[1, 0] = 0, 1  # at least one position differs
+        mask = (labels.min(axis=0) != labels.max(axis=0)).astype(np.uint8)
+        out = HammingClassifier(labels=labels, mask=mask)
+    else:
+        out = IntegerReadout(weight=rng.integers(-qw, qw + 1, (n_classes, fan_in)),
+                             bias=rng.integers(-qw, qw + 1, n_classes), T=T, weight_bits=weight_bits)
+    m = float(qin) / quant.scale.astype(np.float64)
+    return IntegerModel(quant, hidden, out, {"task": "test", "config": "test", "input_range": list(m)})
+
+
+@pytest.fixture(scope="session")
+def example_model_path():
+    if not EXAMPLE.exists():
+        pytest.fail(f"shipped example {EXAMPLE} is missing")
+    return EXAMPLE
+
+
+@pytest.fixture(scope="session")
+def gcc():
+    path = shutil.which("gcc")
+    if path is None:
+        pytest.fail("gcc is required for the C tests")
+    return path
+
+
+def run_cli(*args, cwd=None):
+    import subprocess
+
+    return subprocess.run([sys.executable, "-m", "hypersnn_codegen", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd)

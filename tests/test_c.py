@@ -1,0 +1,134 @@
+"""The generated C against the reference, and the C contract itself."""
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hypersnn_codegen
+from hypersnn_codegen.codegen import render
+from hypersnn_codegen.verify import (CompiledModel, Comparison, compare, edge_observations,
+                                     random_observations, verify)
+
+from conftest import random_integer_model
+
+STRICT = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_models_c_equals_reference(seed, gcc):
+    rng = np.random.default_rng(seed)
+    model = random_integer_model(rng, input_bits=int(rng.choice([4, 8, 16])),
+                                 weight_bits=int(rng.choice([4, 8])))
+    compiled = CompiledModel(model, f"rand{seed}")
+    cmp = Comparison()
+    compare(model, compiled, edge_observations(model, rng, combos=2000), cmp)
+    compare(model, compiled, random_observations(model, rng, 20000), cmp)
+    assert cmp.samples > 20000
+    assert cmp.mismatches == 0, cmp.fields
+
+
+def test_comparison_detects_a_changed_weight(gcc, tmp_path):
+    """The check can fail: a model whose C differs in one weight is caught."""
+    rng = np.random.default_rng(1)
+    model = random_integer_model(rng, n_in=3, widths=[4], n_classes=2, T=1, output="readout")
+    other_w = model.hidden[0].weight.copy()
+    other_w[0, 0] = -other_w[0, 0] if other_w[0, 0] else 5
+    from dataclasses import replace
+    tampered = type(model)(model.quantizer, [replace(model.hidden[0], weight=other_w)], model.output, model.info)
+    compiled = CompiledModel(tampered, "tampered")
+    cmp = Comparison()
+    compare(model, compiled, random_observations(model, rng, 5000), cmp)
+    assert cmp.mismatches > 0 and "layer0_current" in cmp.fields
+
+
+def test_shipped_example_verifies(example_model_path, gcc):
+    result = verify(str(example_model_path), episodes=4, max_steps=300, seed=123,
+                    random_inputs=20000, progress=False, log=lambda *_: None)
+    assert result["steps"] > 0
+    assert result["mismatches"] == 0
+    assert result["random_mismatches"] == 0 and result["edge_mismatches"] == 0
+    assert result["edge_inputs"] > 1000
+
+
+def _write(tmp_path: Path, model, name: str) -> Path:
+    d = tmp_path / name
+    d.mkdir()
+    for fname, text in render(model, name).items():
+        (d / fname).write_text(text)
+    return d
+
+
+def test_same_model_same_bytes(example_model_path):
+    m = hypersnn_codegen.load(example_model_path)
+    a = render(m, "snn8_hdc", source="snn8-hdc.pt")
+    b = render(hypersnn_codegen.load(example_model_path), "snn8_hdc", source="snn8-hdc.pt")
+    assert a == b
+    text = a["snn8_hdc.h"]
+    code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+    assert "malloc" not in code and "stdio" not in code and "printf" not in code
+    for line in code.splitlines():  # file-scope data is static const: no mutable globals
+        if re.match(r"(static\s+)?(const\s+)?(u?int\d+_t|float|int|char)\s+\w+\s*(\[|=|;)", line):
+            assert line.startswith("static const"), line
+    assert "/work" not in text and "/tmp" not in text  # no absolute paths, no timestamps
+
+
+@pytest.mark.parametrize("compiler,std", [("gcc", "-std=c99"), ("gcc", "-std=c11"),
+                                          ("clang", "-std=c99"), ("clang", "-std=c11"),
+                                          ("g++", "-std=c++17")])
+def test_header_compiles_strictly_two_tus_two_models(compiler, std, tmp_path, example_model_path):
+    """Warning-free under strict flags; two translation units including one model, and a
+    second model in the same program, link and run."""
+    if shutil.which(compiler) is None:
+        pytest.fail(f"{compiler} is required (the README's test command installs it)")
+    m1 = hypersnn_codegen.load(example_model_path)
+    m2 = random_integer_model(np.random.default_rng(7), n_in=4, widths=[5, 3], n_classes=3, T=3)
+    _write(tmp_path, m1, "pole")
+    _write(tmp_path, m2, "other")
+    inc = ["-I", str(tmp_path / "pole"), "-I", str(tmp_path / "other")]
+    ext = "cpp" if compiler == "g++" else "c"
+    (tmp_path / f"a.{ext}").write_text(
+        '#include "pole.h"\n#include "other.h"\n'
+        "int use_a(const float *o);\n"
+        "int use_a(const float *o) { return pole_act(o) + 10 * other_act(o); }\n")
+    (tmp_path / f"main.{ext}").write_text(
+        '#include "pole.h"\n'
+        "int use_a(const float *o);\n"
+        "int main(void) { float o[4] = {0.01f, -0.2f, 0.03f, 0.1f};\n"
+        "  pole_input_t q[POLE_N_INPUTS]; pole_quantize(o, q);\n"
+        "  return (use_a(o) % 10 == pole_act(o) && pole_act_q(q) == pole_act(o)) ? 0 : 1; }\n")
+    flags = [std, "-O2", *STRICT]
+    if ext == "c":
+        flags += ["-Wconversion", "-Wsign-conversion", "-Wshadow", "-Wdouble-promotion",
+                  "-Wcast-qual", "-Wstrict-prototypes"]
+    exe = tmp_path / "prog"
+    proc = subprocess.run([compiler, *flags, *inc, str(tmp_path / f"a.{ext}"), str(tmp_path / f"main.{ext}"),
+                           "-o", str(exe)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert subprocess.run([str(exe)]).returncode == 0
+
+
+def test_trace_entry_behind_macro(tmp_path, example_model_path, gcc):
+    m = hypersnn_codegen.load(example_model_path)
+    _write(tmp_path, m, "pole")
+    src = tmp_path / "t.c"
+    src.write_text('#include "pole.h"\nint f(const float *o) { pole_trace_t t; return pole_trace(o, &t); }\n')
+    cmd = [gcc, "-std=c99", *STRICT, "-I", str(tmp_path / "pole"), "-c", str(src), "-o", str(tmp_path / "t.o")]
+    assert subprocess.run(cmd, capture_output=True).returncode != 0  # not declared without the macro
+    assert subprocess.run(cmd[:1] + ["-DHYPERSNN_ENABLE_TRACE"] + cmd[1:], capture_output=True).returncode == 0
+
+
+def test_exported_directory_compiles_alone(tmp_path, example_model_path, gcc):
+    from hypersnn_codegen.codegen import export
+
+    out = tmp_path / "out"
+    files = export(example_model_path, out)
+    assert sorted(p.name for p in files) == ["hypersnn_runtime.h", "snn8_hdc.h"]
+    src = tmp_path / "m.c"
+    src.write_text('#include "snn8_hdc.h"\nint main(void) { float o[SNN8_HDC_N_INPUTS] = {0};'
+                   " return snn8_hdc_act(o) < SNN8_HDC_N_ACTIONS ? 0 : 1; }\n")
+    assert subprocess.run([gcc, "-std=c99", *STRICT, "-I", str(out), str(src), "-o", str(tmp_path / "m")]).returncode == 0
+    assert subprocess.run([str(tmp_path / "m")]).returncode == 0
