@@ -91,6 +91,13 @@ class InputQuantizer:
 
 # --------------------------------------------------------------------------- spiking
 
+def _exact_matmul(x: np.ndarray, w: np.ndarray, bound: int) -> np.ndarray:
+    """x @ w.T in integers. Float64 BLAS is exact while every partial sum stays below 2^53
+    (the layer's proven bound says so); otherwise numpy's int64 matmul."""
+    if bound < 2**53:
+        return (x.astype(np.float64) @ w.T.astype(np.float64)).astype(np.int64)
+    return x.astype(np.int64) @ w.T
+
 def integrate_and_fire(drive: np.ndarray, threshold: np.ndarray, T: int) -> np.ndarray:
     """T steps of an integrate-and-fire neuron fed a constant integer drive.
 
@@ -149,11 +156,11 @@ class SpikingLinear:
 
     def current(self, x: np.ndarray) -> np.ndarray:
         if self.input_kind == "integer":
-            return x.astype(np.int64) @ self.weight.T + self.bias
+            return _exact_matmul(x, self.weight, self.current_bound()) + self.bias
         # x: spikes [N, T, n_in]; summing over t first is the same integer as summing
         # the per-step weight sums, which is what the C does.
         counts = x.astype(np.int64).sum(axis=-2)
-        return counts @ self.weight.T + self.T * self.bias
+        return _exact_matmul(counts, self.weight, self.current_bound()) + self.T * self.bias
 
     def forward(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cur = self.current(x)

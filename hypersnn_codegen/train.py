@@ -42,11 +42,14 @@ from .rollout import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, make_vector_env, run
 from .tasks import Task, get_task
 
 
-HDC_VOTE_WEIGHT = float(__import__("os").environ.get("HV", "0"))
-HDC_EPOCHS = int(__import__("os").environ.get("HE", "8"))
-HDC_LR = float(__import__("os").environ.get("HL", "1e-2"))
-HDC_DAGGER = bool(int(__import__("os").environ.get("HD", "0")))
-HDC_MARGIN = float(__import__("os").environ.get("HM", "4"))
+# HDC fine-tuning (stage 4). The per-neuron logistic loss alone (vote weight 0) gave the
+# best rewards of the settings measured (docs/training.md).
+HDC_VOTE_WEIGHT = 0.0  # weight of the soft-Hamming vote cross-entropy
+HDC_EPOCHS = 8  # epochs per round
+HDC_LR = 1e-2
+HDC_MARGIN = 4.0  # logistic slope on the drive around the firing threshold
+HDC_DAGGER = True  # add the states the HDC policy visits between rounds
+
 # ----------------------------------------------------------------------------- torch parts
 
 class _CQ(torch.autograd.Function):
@@ -391,8 +394,14 @@ def _queries(model: IntegerModel, obs: np.ndarray) -> np.ndarray:
     return model.trace_batch(obs)[f"layer{last}_spikes"]
 
 
+def _log(message: str) -> None:
+    from tqdm.auto import tqdm
+
+    tqdm.write(message)  # keeps progress bars intact
+
+
 def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T: int = 1,
-          bits: int = 8, progress: bool = True, log=print, command: str = "") -> dict:
+          bits: int = 8, progress: bool = True, log=_log, command: str = "") -> dict:
     """Run every stage and write the checkpoint to `out`; returns the checkpoint dict."""
     task = get_task(env_id)
     if not 1 <= T <= 64:

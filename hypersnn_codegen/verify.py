@@ -82,16 +82,28 @@ class CompiledModel:
         self.lib.hsnn_shim_act_q(self._ptr("int32_t *", xq), self._ptr("int32_t *", out), xq.shape[0])
         return out.astype(np.int64)
 
-    def trace_batch(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+    def trace_flat(self, obs: np.ndarray) -> np.ndarray:
+        """[N, trace_len] int64: every trace field, flattened in declaration order."""
         obs = np.ascontiguousarray(obs, dtype=np.float32).reshape(-1, self.model.n_inputs)
-        n = obs.shape[0]
-        flat = np.empty((n, self.trace_len), dtype=np.int64)
-        self.lib.hsnn_shim_trace(self._ptr("float *", obs), self._ptr("int64_t *", flat), n)
-        out, pos = {}, 0
-        for f in self.fields:
-            out[f.name] = flat[:, pos:pos + f.size].reshape((n, *f.shape)) if f.shape else flat[:, pos]
-            pos += f.size
-        return out
+        flat = np.empty((obs.shape[0], self.trace_len), dtype=np.int64)
+        self.lib.hsnn_shim_trace(self._ptr("float *", obs), self._ptr("int64_t *", flat), obs.shape[0])
+        return flat
+
+    def trace_batch(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        return unflatten(self.trace_flat(obs), self.fields)
+
+
+def flatten(trace: dict[str, np.ndarray], fields) -> np.ndarray:
+    n = trace[fields[0].name].shape[0]
+    return np.concatenate([np.asarray(trace[f.name]).reshape(n, -1).astype(np.int64) for f in fields], axis=1)
+
+
+def unflatten(flat: np.ndarray, fields) -> dict[str, np.ndarray]:
+    out, pos, n = {}, 0, flat.shape[0]
+    for f in fields:
+        out[f.name] = flat[:, pos:pos + f.size].reshape((n, *f.shape)) if f.shape else flat[:, pos]
+        pos += f.size
+    return out
 
 
 @dataclass
@@ -103,33 +115,37 @@ class Comparison:
     fields: dict[str, int] = field(default_factory=dict)
     first: dict | None = None
 
-    def add(self, ref: dict[str, np.ndarray], got: dict[str, np.ndarray], obs: np.ndarray) -> None:
+    def add(self, ref: np.ndarray, got: np.ndarray, obs: np.ndarray, fields) -> None:
+        """ref, got: flat traces [N, L] (see flatten) with two extra action columns."""
         n = obs.shape[0]
-        bad = np.zeros(n, dtype=bool)
-        for name, r in ref.items():
-            g = got[name]
-            diff = (np.asarray(r, dtype=np.int64) != g).reshape(n, -1).any(axis=1)
-            if diff.any():
-                self.fields[name] = self.fields.get(name, 0) + int(diff.sum())
-                bad |= diff
-        if bad.any() and self.first is None:
-            k = int(np.flatnonzero(bad)[0])
-            self.first = {"obs": [float(v) for v in obs[k]],
-                          "fields": sorted(name for name in ref
-                                           if np.any(np.asarray(ref[name][k], dtype=np.int64) != got[name][k]))}
+        bad = (ref != got).any(axis=1)
+        if bad.any():
+            names = [f.name for f in fields] + ["act", "act_q"]
+            sizes = [f.size for f in fields] + [1, 1]
+            edges = np.cumsum([0, *sizes])
+            for name, a, b in zip(names, edges[:-1], edges[1:]):
+                diff = (ref[:, a:b] != got[:, a:b]).any(axis=1)
+                if diff.any():
+                    self.fields[name] = self.fields.get(name, 0) + int(diff.sum())
+            if self.first is None:
+                k = int(np.flatnonzero(bad)[0])
+                self.first = {"obs": [float(v) for v in obs[k]],
+                              "fields": [nm for nm, a, b in zip(names, edges[:-1], edges[1:])
+                                         if np.any(ref[k, a:b] != got[k, a:b])]}
         self.samples += n
         self.mismatches += int(bad.sum())
 
 
 def compare(model: IntegerModel, compiled: CompiledModel, obs: np.ndarray, cmp: Comparison) -> np.ndarray:
-    """Compare trace, act and act_q entries on a batch; returns the C's actions."""
+    """Compare the trace, act and act_q entries on a batch; returns the C's actions."""
     ref = model.trace_batch(obs)
-    got = compiled.trace_batch(obs)
-    got["act"] = compiled.act_batch(obs)
-    got["act_q"] = compiled.act_q_batch(ref["input_q"])
-    ref = dict(ref, act=ref["action"], act_q=ref["action"])
-    cmp.add(ref, got, obs)
-    return got["action"]
+    action = ref["action"].astype(np.int64)[:, None]
+    ref_flat = np.concatenate([flatten(ref, compiled.fields), action, action], axis=1)
+    c_flat = compiled.trace_flat(obs)
+    got = np.concatenate([c_flat, compiled.act_batch(obs)[:, None],
+                          compiled.act_q_batch(ref["input_q"])[:, None]], axis=1)
+    cmp.add(ref_flat, got, obs, compiled.fields)
+    return c_flat[:, -1]
 
 
 # ------------------------------------------------------------------ test observations

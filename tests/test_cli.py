@@ -1,0 +1,151 @@
+"""The command line: help, export, and every bad-input path (one line, exit 2, nothing written)."""
+
+import os
+import pickle
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from conftest import EXAMPLE, ROOT, run_cli
+
+
+@pytest.mark.parametrize("sub", ["", "train", "export", "verify"])
+def test_help(sub):
+    r = run_cli(*([sub] if sub else []), "--help")
+    assert r.returncode == 0 and "usage: hypersnn-codegen" in r.stdout
+
+
+def test_export_default_name(tmp_path, example_model_path):
+    r = run_cli("export", example_model_path, "--out", tmp_path / "c")
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path / "c")) == ["hypersnn_runtime.h", "snn8_hdc.h"]
+    text = (tmp_path / "c" / "snn8_hdc.h").read_text()
+    assert "#define SNN8_HDC_N_INPUTS 4" in text and "#define SNN8_HDC_N_ACTIONS 2" in text
+    assert "static inline int snn8_hdc_act(const float obs[SNN8_HDC_N_INPUTS])" in text
+
+
+def _assert_user_error(r, out_dir, needle):
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1, r.stderr
+    assert needle in lines[0], lines[0]
+    assert not out_dir.exists() or not any(out_dir.iterdir())
+
+
+def test_missing_file(tmp_path):
+    out = tmp_path / "out"
+    _assert_user_error(run_cli("export", tmp_path / "nope.pt", "--out", out), out, "no such file")
+
+
+def test_not_a_checkpoint(tmp_path):
+    bad = tmp_path / "random.pt"
+    bad.write_bytes(os.urandom(4096))
+    out = tmp_path / "out"
+    _assert_user_error(run_cli("export", bad, "--out", out), out, "random.pt")
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    _assert_user_error(run_cli("export", empty, "--out", out), out, "empty")
+
+
+class _Evil:
+    def __reduce__(self):
+        return (open, (os.environ["HSNN_CANARY"], "w"))
+
+
+def test_pickled_code_is_not_run(tmp_path):
+    canary = tmp_path / "canary"
+    os.environ["HSNN_CANARY"] = str(canary)
+    evil = tmp_path / "evil.pt"
+    torch.save({"format": "hypersnn-codegen", "payload": _Evil()}, evil)
+    # loading it with full unpickling would create the canary file
+    out = tmp_path / "out"
+    r = run_cli("export", evil, "--out", out)
+    _assert_user_error(r, out, "refused")
+    assert not canary.exists()
+    with open(evil, "rb") as fh:  # sanity: the payload really would run code
+        torch.load(fh, weights_only=False)
+    assert canary.exists()
+
+
+def test_checkpoint_missing_a_field(tmp_path, example_model_path):
+    ck = torch.load(example_model_path, weights_only=True)
+    del ck["int_params"]["hidden"][0]["threshold"]
+    bad = tmp_path / "partial.pt"
+    torch.save(ck, bad)
+    out = tmp_path / "out"
+    _assert_user_error(run_cli("export", bad, "--out", out), out, "int_params.hidden[0].threshold' is missing")
+
+
+def test_other_tools_checkpoint(tmp_path):
+    other = tmp_path / "sb3.pt"
+    torch.save({"state_dict": {"w": torch.zeros(3)}}, other)
+    out = tmp_path / "out"
+    _assert_user_error(run_cli("export", other, "--out", out), out, "not a hypersnn-codegen checkpoint")
+
+
+@pytest.mark.parametrize("name,why", [("9lives", "C identifier"), ("my-model", "C identifier"),
+                                      ("int", "keyword"), ("class", "keyword"), ("a b", "C identifier"),
+                                      ("hsnn_x", "reserved"), ("", "C identifier")])
+def test_invalid_name(tmp_path, example_model_path, name, why):
+    out = tmp_path / "out"
+    _assert_user_error(run_cli("export", example_model_path, "--out", out, "--name", name), out, why)
+
+
+def test_bad_arguments_are_one_line(tmp_path, example_model_path):
+    r = run_cli("verify", example_model_path, "--episodes", "many")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    r = run_cli("train", "--env", "NoSuchEnv-v0", "--out", tmp_path / "x.pt")
+    assert r.returncode == 2 and "unknown task" in r.stderr and not (tmp_path / "x.pt").exists()
+
+
+def test_verify_cli_json(tmp_path, example_model_path):
+    j = tmp_path / "v.json"
+    r = run_cli("verify", example_model_path, "--episodes", "3", "--max-steps", "200",
+                "--random-inputs", "5000", "--json", j, "--quiet")
+    assert r.returncode == 0, r.stderr
+    import json
+
+    data = json.loads(j.read_text())
+    for key in ("episodes", "steps", "mismatches", "reward_mean", "reward_std", "random_inputs",
+                "random_mismatches"):
+        assert key in data
+    assert data["episodes"] == 3 and data["mismatches"] == 0 and data["random_inputs"] == 5000
+
+
+def test_checkpoint_loads_weights_only_with_documented_fields(example_model_path):
+    ck = torch.load(example_model_path, weights_only=True)
+    assert ck["format"] == "hypersnn-codegen" and ck["format_version"] == 1
+    assert ck["task"] == "CartPole-v1" and ck["config"] == "snn8-hdc" and ck["T"] == 1
+    assert ck["input_bits"] == 8 and ck["weight_bits"] == 8
+    assert ck["architecture"]["hidden"] == [10] and ck["architecture"]["output"] == "hdc"
+    assert ck["hdc"]["labels"].shape == (2, 10) and ck["hdc"]["mask"].shape == (10,)
+    meta = ck["metadata"]
+    for key in ("seed", "timesteps", "wall_time_s", "eval_reward_mean", "stages", "versions"):
+        assert key in meta
+    assert [s["name"] for s in meta["stages"]] == ["teacher", "student", "snn", "hdc"]
+
+
+def test_float_baseline_interface(example_model_path):
+    import numpy as np
+
+    import hypersnn_codegen
+
+    f = hypersnn_codegen.load(example_model_path, precision="float")
+    tr = f.trace(np.zeros(4, dtype=np.float32))
+    assert set(tr) >= {"input", "layer0_pre", "layer0_out", "layer1_out", "action"}
+    assert f.act(np.zeros(4)) in (0, 1)
+
+
+def test_noneditable_install_carries_templates(tmp_path):
+    """A wheel (what a regular install uses) contains templates/c and runtime/."""
+    import zipfile
+
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    (wheel,) = tmp_path.glob("*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "hypersnn_codegen/_data/templates/c/model.h.j2" in names
+    assert "hypersnn_codegen/_data/runtime/hypersnn_runtime.h" in names
