@@ -16,7 +16,10 @@ fi
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
-.venv/bin/python -m pip install -q --upgrade pip
+pip_install() {  # this machine's pip config names local mirrors that may be absent: hide that noise
+  .venv/bin/python -m pip install -q "$@" 2> >(grep -v "WARNING: Location" >&2)
+}
+pip_install --upgrade pip
 # torch first and pinned: the CPU build; an unpinned "torch" would pull a multi-GB CUDA build
-.venv/bin/python -m pip install -q "torch==2.13.0"
-.venv/bin/python -m pip install -q ".[test]"
+pip_install "torch==2.13.0"
+pip_install ".[test]"

@@ -21,6 +21,6 @@ def test_short_train_run_writes_a_valid_checkpoint(tmp_path):
     assert meta["eval_episodes"] == 100 and meta["eval_max_steps"] == 2000
     model = hypersnn_codegen.load(out)
     assert model.act([0.0, 0.0, 0.0, 0.0]) in (0, 1)
-    assert "short_act" in render(model, "short")["short.h"]
+    assert "brief_act" in render(model, "brief")["brief.h"]
     for layer in loaded["int_params"]["hidden"]:
         assert layer["weight"].abs().max() <= 127
