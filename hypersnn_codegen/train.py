@@ -38,7 +38,7 @@ from .checkpoint import FORMAT, FORMAT_VERSION, build_model
 from .convert import convert_hidden, convert_readout, hdc_labels, hdc_mask, input_scale
 from .errors import HypersnnError
 from .reference import IntegerModel
-from .rollout import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, make_vector_env, run_episodes
+from .rollout import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, run_episodes
 from .tasks import Task, get_task
 
 

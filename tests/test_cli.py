@@ -1,14 +1,13 @@
 """The command line: help, export, and every bad-input path (one line, exit 2, nothing written)."""
 
 import os
-import pickle
 import subprocess
 import sys
 
 import pytest
 import torch
 
-from conftest import EXAMPLE, ROOT, run_cli
+from conftest import ROOT, run_cli
 
 
 @pytest.mark.parametrize("sub", ["", "train", "export", "verify"])
