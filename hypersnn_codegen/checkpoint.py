@@ -58,7 +58,7 @@ class _Fields:
         if key not in d:
             self.fail(field, "is missing")
         value = d[key]
-        if kind is not None and not isinstance(value, kind) or isinstance(value, bool) and kind is int:
+        if (kind is not None and not isinstance(value, kind)) or (kind is int and isinstance(value, bool)):
             self.fail(field, f"has type {type(value).__name__}, expected {getattr(kind, '__name__', kind)}")
         return value
 

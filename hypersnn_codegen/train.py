@@ -42,13 +42,11 @@ from .rollout import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, run_episodes
 from .tasks import Task, get_task
 
 
-# HDC fine-tuning (stage 4). The per-neuron logistic loss alone (vote weight 0) gave the
-# best rewards of the settings measured (docs/training.md).
-HDC_VOTE_WEIGHT = 0.0  # weight of the soft-Hamming vote cross-entropy
+# HDC fine-tuning (stage 4): a per-neuron logistic loss; adding a soft-Hamming vote
+# cross-entropy gave no better rewards in the settings measured (docs/training.md).
 HDC_EPOCHS = 8  # epochs per round
 HDC_LR = 1e-2
 HDC_MARGIN = 4.0  # logistic slope on the drive around the firing threshold
-HDC_DAGGER = True  # add the states the HDC policy visits between rounds
 
 # ----------------------------------------------------------------------------- torch parts
 
@@ -69,26 +67,6 @@ class _CQ(torch.autograd.Function):
 
 def _ste_round(x: torch.Tensor) -> torch.Tensor:
     return x + (torch.round(x) - x).detach()
-
-
-class _SpikeTrain(torch.autograd.Function):
-    """The IF spike train for a constant normalised drive z = I / theta:
-    s_t = floor((t+1) zc) - floor(t zc), zc = clamp(z, 0, 1), exactly the integer IF loop.
-    Gradient: straight-through, as for CQ."""
-
-    @staticmethod
-    def forward(ctx, z, T):
-        ctx.save_for_backward(z)
-        zc = torch.clamp(z, 0.0, 1.0)
-        t = torch.arange(T + 1, dtype=z.dtype, device=z.device).view(1, T + 1, 1)
-        counts = torch.floor(t * zc.unsqueeze(1))
-        return counts[:, 1:] - counts[:, :-1]
-
-    @staticmethod
-    def backward(ctx, g):
-        (z,) = ctx.saved_tensors
-        inside = ((z >= 0) & (z <= 1)).to(g.dtype)
-        return g.clamp(-1.0, 1.0).sum(dim=1) * inside / g.shape[1], None
 
 
 @dataclass
@@ -166,29 +144,6 @@ class PolicyNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         z = self.hidden_drive(x)[-1]
         return self.readout(_CQ.apply(z, self.T))
-
-    def spike_query(self, x: torch.Tensor) -> torch.Tensor:
-        """The flattened last spike train (position t * width + j), as the HDC layer sees it."""
-        z = self.hidden_drive(x)[-1]
-        return _SpikeTrain.apply(z, self.T).reshape(z.shape[0], -1)
-
-
-class HDCReadout(nn.Module):
-    """Soft Hamming distance to fixed binary labels over the kept positions, as logits:
-    -beta * d_c with d_c = sum_k |q_k - L_ck|, a linear map of q for binary labels."""
-
-    def __init__(self, labels: np.ndarray, mask: np.ndarray):
-        super().__init__()
-        L = torch.as_tensor(labels, dtype=torch.float32)
-        m = torch.as_tensor(mask, dtype=torch.float32)
-        self.register_buffer("w", (2 * L - 1) * m)
-        self.register_buffer("c", (L * m).sum(dim=1))
-        self.log_beta = nn.Parameter(torch.tensor(1.0))
-
-    def forward(self, q: torch.Tensor) -> torch.Tensor:
-        # -d_c = q . (2L-1) m - sum(L m)
-        return self.log_beta.exp() * (q @ self.w.T - self.c)
-
 
 # ----------------------------------------------------------------------------- helpers
 
@@ -430,7 +385,7 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
         rounds = {"student": 8, "snn": 6, "hdc": 6}
         bar = _progress(sum(rounds.values()), "student", progress)
 
-        def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None, dagger=True):
+        def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
             best = (-np.inf, None, None)
             for r in range(rounds[name]):
                 _fit(loss_fn, params(), data.tensors(teacher), epochs, lr, gen)
@@ -443,8 +398,7 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
                     best = (mean, (copy.deepcopy(net.state_dict()), extra), std)
                 if mean >= task.eval_max_steps:
                     break  # every validation episode reached the cap; more rounds add nothing
-                if dagger:
-                    data.add(_collect(policy, task, rng, 16, epsilon=0.05))
+                data.add(_collect(policy, task, rng, 16, epsilon=0.05))
             net.load_state_dict(best[1][0])
             return best[0], best[2], best[1][1]
 
@@ -483,7 +437,6 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
             rates = np.stack([queries[classes == c].mean(axis=0) if np.any(classes == c)
                               else np.zeros(queries.shape[1]) for c in range(n_act)])
             code = (rates == rates.max(axis=0, keepdims=True)).astype(np.uint8)
-            state["readout"] = HDCReadout(code, (rates.max(axis=0) > rates.min(axis=0)).astype(np.uint8))
             width = task.hidden[-1]
             state["neuron_code"] = torch.as_tensor(
                 code.reshape(n_act, T, width).mean(axis=1) > 0.5, dtype=torch.float32)
@@ -492,21 +445,18 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
         make_labels()
 
         def hdc_loss(obs, target, weight):
-            # the vote itself (soft Hamming distances as logits) ...
+            # every neuron, on its own, firing for the class its label position votes for:
+            # a logistic loss on its drive around the firing threshold
             z = net.hidden_drive(obs)[-1]
-            vote = state["readout"](_SpikeTrain.apply(z, T).reshape(z.shape[0], -1))
-            ce = (nn.functional.cross_entropy(vote, target, reduction="none") * weight).mean()
-            # ... and every neuron, on its own, firing for the class its label position
-            # votes for: a logistic loss on its drive around the firing threshold
             code = state["neuron_code"][target]  # [N, width] in {0, 1}
             margin = (2 * code - 1) * (z - 1.0) * HDC_MARGIN
-            return HDC_VOTE_WEIGHT * ce + (nn.functional.softplus(-margin).mean(dim=1) * weight).mean()
+            return (nn.functional.softplus(-margin).mean(dim=1) * weight).mean()
 
         mean, std, hdc = run_stage(
             "hdc", hdc_loss,
-            lambda: list(net.hidden.parameters()) + [state["readout"].log_beta],
+            net.hidden.parameters,
             lambda: _integer_model(net, task, scale, T, bits, state["hdc"]).act_batch,
-            HDC_EPOCHS, HDC_LR, after_round=make_labels, dagger=HDC_DAGGER)
+            HDC_EPOCHS, HDC_LR, after_round=make_labels)
         bar.close()
         stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, {int(hdc[1].sum())} of "
                        f"{hdc[1].size} positions kept", "reward_mean": mean, "reward_std": std})
