@@ -109,9 +109,10 @@ def integrate_and_fire(drive: np.ndarray, threshold: np.ndarray, T: int) -> np.n
     u = np.zeros_like(drive)
     spikes = np.empty(drive.shape[:-1] + (T, drive.shape[-1]), dtype=np.uint8)
     for t in range(T):
-        u = u + drive
+        u += drive
         fired = u >= threshold
-        u = u - np.where(fired, threshold, 0)
+        if t + 1 < T:  # the last reset is never read
+            u -= fired * threshold
         spikes[..., t, :] = fired
     return spikes
 
@@ -201,10 +202,11 @@ def pack_bits(bits: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(packed).view("<u4").astype(np.uint32)
 
 
-def hamming_classify(query_bits: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Hamming distance of each query [N, K] to each label [C, K]; the nearest label wins,
-    ties going to the lowest class index. Returns (distances [N, C], action [N])."""
-    dist = (query_bits[:, None, :] != labels[None, :, :]).sum(axis=-1, dtype=np.int64)
+def hamming_classify(query: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hamming distance of each packed query [N, W] to each packed label [C, W]:
+    popcount(query ^ label) summed over the words; the nearest label wins, ties going to
+    the lowest class index. Returns (distances [N, C], action [N])."""
+    dist = np.bitwise_count(query[:, None, :] ^ labels[None, :, :]).sum(axis=-1, dtype=np.int64)
     return dist, np.argmin(dist, axis=1).astype(np.int64)
 
 
@@ -253,9 +255,9 @@ class HammingClassifier:
 
     def forward(self, spikes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         flat = spikes.reshape(spikes.shape[0], -1)
-        query_bits = flat[:, self.positions]
-        dist, action = hamming_classify(query_bits, self.pruned_labels)
-        return pack_bits(query_bits), dist, action
+        query = pack_bits(flat[:, self.positions])
+        dist, action = hamming_classify(query, self.packed_labels)
+        return query, dist, action
 
 
 @dataclass(frozen=True, eq=False)

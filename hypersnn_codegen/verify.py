@@ -115,36 +115,47 @@ class Comparison:
     fields: dict[str, int] = field(default_factory=dict)
     first: dict | None = None
 
-    def add(self, ref: np.ndarray, got: np.ndarray, obs: np.ndarray, fields) -> None:
-        """ref, got: flat traces [N, L] (see flatten) with two extra action columns."""
+    def add(self, ref: np.ndarray, got: np.ndarray, obs: np.ndarray, columns) -> None:
+        """ref, got: [N, L] integer matrices whose columns are named by `columns`, a list of
+        (name, first column, end column)."""
         n = obs.shape[0]
         bad = (ref != got).any(axis=1)
         if bad.any():
-            names = [f.name for f in fields] + ["act", "act_q"]
-            sizes = [f.size for f in fields] + [1, 1]
-            edges = np.cumsum([0, *sizes])
-            for name, a, b in zip(names, edges[:-1], edges[1:]):
+            for name, a, b in columns:
                 diff = (ref[:, a:b] != got[:, a:b]).any(axis=1)
                 if diff.any():
                     self.fields[name] = self.fields.get(name, 0) + int(diff.sum())
             if self.first is None:
                 k = int(np.flatnonzero(bad)[0])
                 self.first = {"obs": [float(v) for v in obs[k]],
-                              "fields": [nm for nm, a, b in zip(names, edges[:-1], edges[1:])
-                                         if np.any(ref[k, a:b] != got[k, a:b])]}
+                              "fields": [name for name, a, b in columns if np.any(ref[k, a:b] != got[k, a:b])]}
         self.samples += n
         self.mismatches += int(bad.sum())
 
 
+def _columns(fields) -> list[tuple[str, int, int]]:
+    edges = np.cumsum([0] + [f.size for f in fields])
+    return [(f.name, int(a), int(b)) for f, a, b in zip(fields, edges[:-1], edges[1:])]
+
+
 def compare(model: IntegerModel, compiled: CompiledModel, obs: np.ndarray, cmp: Comparison) -> np.ndarray:
-    """Compare the trace, act and act_q entries on a batch; returns the C's actions."""
+    """Compare the C's trace, act and act_q entries with the reference on a batch (one
+    sample counts once however many entries differ); returns the C's actions."""
     ref = model.trace_batch(obs)
-    action = ref["action"].astype(np.int64)[:, None]
-    ref_flat = np.concatenate([flatten(ref, compiled.fields), action, action], axis=1)
     c_flat = compiled.trace_flat(obs)
-    got = np.concatenate([c_flat, compiled.act_batch(obs)[:, None],
-                          compiled.act_q_batch(ref["input_q"])[:, None]], axis=1)
-    cmp.add(ref_flat, got, obs, compiled.fields)
+    entries = np.stack([compiled.act_batch(obs), compiled.act_q_batch(ref["input_q"])], axis=1)
+    expected = ref["action"][:, None]
+    n = obs.shape[0]
+    columns = _columns(compiled.fields)
+    differs = any((c_flat[:, a:b] != ref[name].reshape(n, -1)).any() for name, a, b in columns)
+    if differs or (entries != expected).any():
+        # rare, so only now join the columns to attribute each mismatch to its fields
+        width = c_flat.shape[1]
+        cmp.add(np.concatenate([flatten(ref, compiled.fields), np.repeat(expected, 2, axis=1)], axis=1),
+                np.concatenate([c_flat, entries], axis=1), obs,
+                columns + [("act", width, width + 1), ("act_q", width + 1, width + 2)])
+    else:
+        cmp.samples += n
     return c_flat[:, -1]
 
 
