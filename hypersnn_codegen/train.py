@@ -15,8 +15,10 @@ Stages (docs/training.md gives the measurements behind the choice):
             the integer SNN with an integer readout.
 4. hdc      Class hypervectors by Algorithm 3 (majority rule) from the SNN's query vectors
             on visited states, grouped by the teacher's action; pruned to the positions
-            where labels differ; then the hidden layers are fine-tuned towards the labels
-            (the HDC readout is a fixed linear map of the spikes) and the labels recomputed.
+            where labels differ; then the hidden layers are fine-tuned through the HDC
+            decision itself (each neuron a +-1 vote for the classes its label position
+            marks, cross-entropy on the teacher's actions, straight-through CQ), with the
+            labels recomputed by Algorithm 3 after every round.
 Every stage is evaluated on validation seeds; the best round of each stage is kept. The
 final model is evaluated on the test seeds 0..99 (what `verify` uses by default).
 """
@@ -42,11 +44,11 @@ from .rollout import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, run_episodes
 from .tasks import Task, get_task
 
 
-# HDC fine-tuning (stage 4): a per-neuron logistic loss; adding a soft-Hamming vote
-# cross-entropy gave no better rewards in the settings measured (docs/training.md).
-HDC_EPOCHS = 8  # epochs per round
+# HDC fine-tuning (stage 4); docs/training.md has the measurements behind these
+HDC_ROUNDS = 10
+HDC_EPOCHS = 2  # epochs per round; the vote is noisy, so short rounds and keep the best
 HDC_LR = 1e-2
-HDC_MARGIN = 4.0  # logistic slope on the drive around the firing threshold
+HDC_BETA = 1.0  # logit scale of the soft vote
 
 # ----------------------------------------------------------------------------- torch parts
 
@@ -382,7 +384,7 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
         data.add(_collect(teacher.act, task, rng, 32, epsilon=0.1))
         spread = np.concatenate(data.obs).std(axis=0)
         net.input_gain.copy_(torch.as_tensor(1.0 / np.maximum(spread, 1e-6), dtype=torch.float32))
-        rounds = {"student": 8, "snn": 6, "hdc": 6}
+        rounds = {"student": 8, "snn": 6, "hdc": HDC_ROUNDS}
         bar = _progress(sum(rounds.values()), "student", progress)
 
         def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
@@ -431,9 +433,8 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
             if not mask.any():  # degenerate: keep one position so the model stays valid
                 mask[0] = 1
             state["hdc"] = (labels, mask)
-            # Training target: every position votes for the class it fires most for, so
-            # the fine-tuning makes every neuron discriminative (majority labels alone
-            # would leave the undecided positions without gradient).
+            # Fine-tuning target: every position votes for the class it fires most for
+            # (majority labels alone would leave undecided positions without gradient).
             rates = np.stack([queries[classes == c].mean(axis=0) if np.any(classes == c)
                               else np.zeros(queries.shape[1]) for c in range(n_act)])
             code = (rates == rates.max(axis=0, keepdims=True)).astype(np.uint8)
@@ -445,12 +446,12 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
         make_labels()
 
         def hdc_loss(obs, target, weight):
-            # every neuron, on its own, firing for the class its label position votes for:
-            # a logistic loss on its drive around the firing threshold
-            z = net.hidden_drive(obs)[-1]
-            code = state["neuron_code"][target]  # [N, width] in {0, 1}
-            margin = (2 * code - 1) * (z - 1.0) * HDC_MARGIN
-            return (nn.functional.softplus(-margin).mean(dim=1) * weight).mean()
+            # The HDC decision itself, made differentiable: each neuron votes +1 for the
+            # classes its label position marks and -1 for the others; the votes of the
+            # (straight-through) CQ activations are the logits.
+            a = _CQ.apply(net.hidden_drive(obs)[-1], T)
+            votes = a @ (2 * state["neuron_code"] - 1).T
+            return (nn.functional.cross_entropy(HDC_BETA * votes, target, reduction="none") * weight).mean()
 
         mean, std, hdc = run_stage(
             "hdc", hdc_loss,
