@@ -50,8 +50,8 @@ def cmd_train(a) -> int:
     if out.exists() and out.is_dir():
         raise HypersnnError(f"--out {a.out}: is a directory; give a checkpoint file path")
     command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
-    train(a.env, str(out), seed=a.seed, timesteps=a.timesteps, T=a.T, progress=not a.quiet,
-          command=command)
+    train(a.env, str(out), config=a.config, seed=a.seed, timesteps=a.timesteps, T=a.T,
+          teacher_path=a.teacher, progress=not a.quiet, command=command)
     return 0
 
 
@@ -75,6 +75,22 @@ def cmd_verify(a) -> int:
     return 1 if bad else 0
 
 
+def cmd_evaluate(a) -> int:
+    from .evaluate import evaluate_model, table
+
+    results = []
+    for path in a.models:
+        results.append(evaluate_model(path, episodes=a.episodes, seed=a.seed, max_steps=a.max_steps,
+                                      backend=a.backend))
+        if not a.quiet and len(a.models) > 1:
+            print(f"{path}: {results[-1]['reward_mean']:.2f} +- {results[-1]['reward_std']:.2f}",
+                  file=sys.stderr)
+    print(table(results))
+    if a.json:
+        _write_json(a.json, {"results": results})
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hypersnn-codegen",
                 description="Train HyperSNN control policies (integer spiking network + "
@@ -82,10 +98,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"hypersnn-codegen {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
-    t = sub.add_parser("train", help="train a policy (DQN teacher, distillation, 8-bit SNN, HDC)",
-                       description="Train the paper's network for a task in its headline configuration "
-                                   "(8-bit input + 8-bit SNN + HDC) and write a checkpoint.")
-    t.add_argument("--env", required=True, help="Gymnasium task id, e.g. CartPole-v1")
+    t = sub.add_parser("train", help="train a policy (DQN teacher, distillation, SNN, HDC)",
+                       description="Train the paper's network for a task in one of its five configurations "
+                                   "and write a checkpoint.")
+    t.add_argument("--env", required=True,
+                   help="Gymnasium task id: CartPole-v1, Acrobot-v1, MountainCar-v0 or LunarLander-v3")
+    t.add_argument("--config", default="snn8-hdc",
+                   help="mlp-fp32 (FP32 MLP baseline), snn32, snn8, snn32-hdc or snn8-hdc "
+                        "(x-bit input + x-bit SNN, with or without the HDC output; default snn8-hdc)")
+    t.add_argument("--teacher", default=None, metavar="FILE",
+                   help="reuse the DQN teacher stored in FILE by an earlier run with the same task, "
+                        "seed and --timesteps, or store this run's teacher there")
     t.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
     t.add_argument("--seed", type=_positive, default=0, help="seed for everything (default 0)")
     t.add_argument("--timesteps", type=_positive, default=None,
@@ -104,6 +127,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="C prefix for every symbol (default: the file stem as a C identifier)")
     e.set_defaults(func=cmd_export)
 
+    ev = sub.add_parser("evaluate", help="mean +- std reward of models over seeded episodes",
+                        description="Run each MODEL's policy (the Python reference, or the compiled C with "
+                                    "--backend c) for N episodes from distinct seeded initial states "
+                                    "(episode k: reset(seed=S+k)) and print one table.")
+    ev.add_argument("models", nargs="+", metavar="MODEL", help="checkpoints (.pt)")
+    ev.add_argument("--episodes", type=_positive, default=100, help="episodes per model (default 100)")
+    ev.add_argument("--seed", type=_positive, default=0, help="seed of the first episode (default 0)")
+    ev.add_argument("--max-steps", type=_positive, default=None,
+                    help="episode step cap (default: the paper's cap for the task, e.g. CartPole 2000)")
+    ev.add_argument("--backend", choices=("reference", "c"), default="reference",
+                    help="who acts: the Python reference (default) or the exported C compiled with gcc")
+    ev.add_argument("--json", default=None, help="write the results (with every episode's reward) as JSON")
+    ev.add_argument("--quiet", action="store_true", help="only the table")
+    ev.set_defaults(func=cmd_evaluate)
+
     v = sub.add_parser("verify", help="compile the C and check it bit-exact against the reference",
                        description="Export MODEL, compile it with gcc into a shared library, run the task "
                                    "with the C choosing every action and compare every intermediate "
@@ -112,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("model", help="checkpoint (.pt)")
     v.add_argument("--episodes", type=_positive, default=100, help="closed-loop episodes (default 100)")
     v.add_argument("--max-steps", type=_positive, default=None,
-                   help="episode step cap (default: the environment's own limit)")
+                   help="episode step cap (default: the paper's cap for the task, e.g. CartPole 2000)")
     v.add_argument("--seed", type=_positive, default=0,
                    help="first episode seed and random-input seed (default 0)")
     v.add_argument("--random-inputs", type=_positive, default=100_000,

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import __version__
 from .errors import HypersnnError
-from .layers import HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear
+from .layers import FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear
 from .reference import FloatModel, IntegerModel
 from .resources import runtime_dir, template_dir
 
@@ -163,13 +163,37 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
     return input_view, views
 
 
+def _render_float(env: jinja2.Environment, model: FloatModel, name: str, source: str) -> dict[str, str]:
+    views = []
+    previous = "obs"
+    for i, layer in enumerate(model.float_layers):
+        if layer.activation not in FloatLinear.C_ACTIVATIONS:
+            raise HypersnnError(f"float layer {i} has activation {layer.activation!r}; the float C "
+                                f"export renders {', '.join(FloatLinear.C_ACTIVATIONS)} (export the "
+                                "checkpoint's integer model instead)")
+        views.append(dict(module=env.get_template(FloatLinear.template).module, prefix=f"{name}_l{i}",
+                          index=i, n_in=layer.n_in, n_out=layer.n_out, activation=layer.activation,
+                          weight=c_rows(layer.weight, fmt=c_float),
+                          bias=c_list([c_float(v) for v in layer.bias], per_line=8),
+                          input=previous, output=f"y{i}"))
+        previous = f"y{i}"
+    ctx = dict(name=name, NAME=name.upper(), guard=f"HYPERSNN_MODEL_{name.upper()}_H",
+               version=__version__, source=comment_text(source),
+               task=comment_text(model.info.get("task", "")),
+               config=comment_text(model.info.get("config", "")),
+               n_inputs=model.n_inputs, n_actions=model.n_actions, trace_fields=model.trace_fields(),
+               layers=views, last_output=previous)
+    header = env.get_template("float_model.h.j2").render(ctx)
+    return {f"{name}.h": re.sub(r"\n{3,}", "\n\n", header)}
+
+
 def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dict[str, str]:
-    """{file name: text} for the exported directory: NAME.h and the runtime header."""
+    """{file name: text} for the exported directory: NAME.h (and for integer models the
+    runtime header it includes)."""
     check_name(name)
-    if not isinstance(model, IntegerModel):
-        raise HypersnnError("exporting FP32 (mlp-fp32) models is not supported by this version; "
-                            "export a spiking configuration")
     env = _environment()
+    if isinstance(model, FloatModel):
+        return _render_float(env, model, name, source)
     input_view, views = _layer_views(env, model, name)
     ctx = dict(name=name, NAME=name.upper(), guard=f"HYPERSNN_MODEL_{name.upper()}_H",
                version=__version__, source=comment_text(source),
@@ -186,10 +210,11 @@ def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dic
     return {f"{name}.h": header, RUNTIME_HEADER: runtime}
 
 
-def render_shim(model: IntegerModel, name: str) -> str:
+def render_shim(model: IntegerModel | FloatModel, name: str) -> str:
     fields = model.trace_fields()
     return _environment().get_template("verify_shim.c.j2").render(
-        name=name, NAME=name.upper(), trace_fields=fields, trace_len=sum(f.size for f in fields))
+        name=name, NAME=name.upper(), trace_fields=fields, trace_len=sum(f.size for f in fields),
+        integer=isinstance(model, IntegerModel))
 
 
 def write_files(files: dict[str, str], out_dir: str | os.PathLike) -> list[Path]:

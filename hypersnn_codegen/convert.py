@@ -20,8 +20,14 @@ import numpy as np
 
 from .layers import HammingClassifier, IntegerReadout, SpikingLinear
 
-# A threshold larger than this buys no resolution and only widens accumulators.
+# A threshold larger than this buys no resolution and only widens accumulators (8-bit
+# weights); wider weights get proportionally more room, within the 64-bit accumulator.
 THETA_MAX = 2**20
+ACC_LIMIT = 2**62  # half of int64: the exact bound (layers.py) is checked afterwards
+
+
+def theta_max(bits: int) -> int:
+    return THETA_MAX if bits <= 8 else THETA_MAX << (bits - 8)
 
 
 def input_scale(input_range: np.ndarray, bits: int) -> np.ndarray:
@@ -30,13 +36,27 @@ def input_scale(input_range: np.ndarray, bits: int) -> np.ndarray:
     return ((2 ** (bits - 1) - 1) / m).astype(np.float32)
 
 
-def neuron_thresholds(weight: np.ndarray, bias: np.ndarray, bits: int) -> np.ndarray:
+def neuron_thresholds(weight: np.ndarray, bias: np.ndarray, bits: int, input_max: int = 1,
+                      steps: int = 1, T: int = 1) -> np.ndarray:
+    """theta_j = floor(qmax_w / f_j), capped so that the layer's worst-case membrane
+    (T steps of a current summed over `steps` input vectors of values up to `input_max`)
+    stays within ACC_LIMIT: wide (32-bit) inputs and weights would otherwise overflow even
+    a 64-bit accumulator. 8-bit layers never reach the cap."""
+    weight = np.asarray(weight, dtype=np.float64)
+    bias = np.asarray(bias, dtype=np.float64)
     qmax = 2 ** (bits - 1) - 1
+    cap = theta_max(bits)
     f = np.maximum(np.abs(weight).max(axis=1, initial=0.0), np.abs(bias))
     with np.errstate(divide="ignore"):
         theta = np.floor(qmax / f)
-    theta = np.where(np.isfinite(theta), theta, THETA_MAX)
-    return np.clip(theta, 1, THETA_MAX).astype(np.int64)
+    theta = np.where(np.isfinite(theta), theta, cap)
+    # membrane <= T * (theta * g + slack) + theta * steps, with g the bound per unit of
+    # theta and slack what rounding each weight by up to 1/2 can add
+    g = (np.abs(weight).sum(axis=1) * float(input_max) + np.abs(bias)) * steps
+    slack = (weight.shape[1] * 0.5 * float(input_max) + 0.5) * steps
+    acc_cap = np.floor((ACC_LIMIT - T * slack) / (T * g + steps))
+    theta = np.minimum(theta, acc_cap)
+    return np.clip(theta, 1, cap).astype(np.int64)
 
 
 def quantize_by(values: np.ndarray, factor: np.ndarray, bits: int) -> np.ndarray:
@@ -60,15 +80,22 @@ def convert_hidden(float_layers, scale: np.ndarray, T: int, input_bits: int,
                    weight_bits: int) -> list[SpikingLinear]:
     layers = []
     for i, (w, b) in enumerate(effective_weights(float_layers, scale)):
-        theta = neuron_thresholds(w, b, weight_bits)
+        input_max, steps = layer_input(i, input_bits, T)
+        theta = neuron_thresholds(w, b, weight_bits, input_max, steps, T)
         layers.append(SpikingLinear(
             weight=quantize_by(w, theta[:, None], weight_bits),
             bias=quantize_by(b, theta, weight_bits),
             threshold=theta, T=T,
             input_kind="integer" if i == 0 else "spikes",
-            input_max=2 ** (input_bits - 1) - 1 if i == 0 else 1,
+            input_max=input_max,
             weight_bits=weight_bits))
     return layers
+
+
+def layer_input(index: int, input_bits: int, T: int) -> tuple[int, int]:
+    """(largest input value, input vectors summed per current) of hidden layer `index`:
+    the quantized observation once, or T spike vectors of 0/1."""
+    return (2 ** (input_bits - 1) - 1, 1) if index == 0 else (1, T)
 
 
 def convert_readout(weight: np.ndarray, bias: np.ndarray, T: int, weight_bits: int) -> IntegerReadout:
@@ -102,3 +129,41 @@ def hdc_mask(labels: np.ndarray) -> np.ndarray:
 def hamming_layer(queries: np.ndarray, classes: np.ndarray, n_classes: int) -> HammingClassifier:
     labels = hdc_labels(queries, classes, n_classes)
     return HammingClassifier(labels=labels, mask=hdc_mask(labels))
+
+
+def _hdc_errors(dist: np.ndarray, classes: np.ndarray, weight: np.ndarray) -> float:
+    return float(weight[np.argmin(dist, axis=1) != classes].sum())
+
+
+def refine_labels(queries: np.ndarray, classes: np.ndarray, weight: np.ndarray, labels: np.ndarray,
+                  sweeps: int = 3) -> np.ndarray:
+    """HDC retraining of Algorithm 3's labels: greedy single-bit flips of the class
+    hypervectors, each kept only if it lowers the weighted number of states whose nearest
+    label (Hamming distance, ties to the lowest class) is not the wanted class. Starts
+    from the majority labels, so it can only improve on them on these states.
+    Deterministic: positions and classes are visited in order."""
+    q = np.asarray(queries, dtype=np.int64)
+    L = np.asarray(labels, dtype=np.int64).copy()
+    classes = np.asarray(classes)
+    weight = np.asarray(weight, dtype=np.float64)
+    # distance = |q| + |L_c| - 2 q.L_c, kept up to date as bits flip
+    dist = q.sum(axis=1, keepdims=True) + L.sum(axis=1)[None, :] - 2 * (q @ L.T)
+    best = _hdc_errors(dist, classes, weight)
+    step = 1 - 2 * q  # change of every distance when a label bit goes 0 -> 1
+    for _ in range(sweeps):
+        improved = False
+        for k in range(L.shape[1]):
+            for c in range(L.shape[0]):
+                delta = step[:, k] if L[c, k] == 0 else -step[:, k]
+                col = dist[:, c].copy()
+                dist[:, c] = col + delta
+                err = _hdc_errors(dist, classes, weight)
+                if err < best:
+                    best = err
+                    L[c, k] ^= 1
+                    improved = True
+                else:
+                    dist[:, c] = col
+        if not improved:
+            break
+    return L.astype(np.uint8)

@@ -318,6 +318,7 @@ class FloatLinear:
     T: int = 1
 
     template: ClassVar[str] = "float_linear.h.j2"
+    C_ACTIVATIONS: ClassVar[tuple[str, ...]] = ("relu", "none")  # what the template renders
 
     @property
     def n_in(self) -> int:
@@ -338,7 +339,8 @@ class FloatLinear:
     def forward(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         z = self.pre_activation(x)
         if self.activation == "relu":
-            y = np.maximum(z, np.float32(0))
+            # (z < 0) ? 0 : z, as the C writes it: NaN stays NaN, -0.0 stays -0.0
+            y = np.where(z < 0, np.float32(0), z)
         elif self.activation == "cq":
             T = np.float32(self.T)
             with np.errstate(invalid="ignore"):
@@ -346,3 +348,17 @@ class FloatLinear:
         else:
             y = z
         return z, y.astype(np.float32)
+
+
+def float_argmax(q: np.ndarray) -> np.ndarray:
+    """Argmax over the last axis as the C loop computes it: ties to the lowest index, and a
+    NaN never wins against a number (all NaN: index 0)."""
+    best = q[:, 0].copy()
+    action = np.zeros(q.shape[0], dtype=np.int64)
+    with np.errstate(invalid="ignore"):
+        for j in range(1, q.shape[1]):
+            v = q[:, j]
+            win = (v > best) | (np.isnan(best) & ~np.isnan(v))
+            best = np.where(win, v, best)
+            action = np.where(win, j, action)
+    return action

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .layers import (FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout,
-                     SpikingLinear)
+                     SpikingLinear, float_argmax)
 
 
 @dataclass(frozen=True)
@@ -154,9 +154,7 @@ class FloatModel:
             z, x = layer.forward(x)
             tr[f"layer{i}_pre"] = z
             tr[f"layer{i}_out"] = x
-        # NaN never wins; ties (and all-NaN rows) go to the lowest index.
-        q = np.where(np.isnan(x), -np.inf, x)
-        tr["action"] = np.argmax(q, axis=1).astype(np.int64)
+        tr["action"] = float_argmax(x)
         return tr
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:

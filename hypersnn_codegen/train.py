@@ -29,6 +29,7 @@ import copy
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -37,7 +38,8 @@ from torch import nn
 
 from . import __version__
 from .checkpoint import FORMAT, FORMAT_VERSION, build_model
-from .convert import convert_hidden, convert_readout, hdc_labels, hdc_mask, input_scale
+from .convert import (convert_hidden, convert_readout, hdc_labels, hdc_mask, input_scale, layer_input,
+                      neuron_thresholds, refine_labels)
 from .errors import HypersnnError
 from .reference import IntegerModel
 from .rollout import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, run_episodes
@@ -83,8 +85,9 @@ class PolicyNet(nn.Module):
     With `quant`, every layer uses the integer model's quantizers (fake quantization), so
     the forward pass is the integer model up to float rounding."""
 
-    def __init__(self, n_in: int, hidden: tuple[int, ...], n_out: int, T: int):
+    def __init__(self, n_in: int, hidden: tuple[int, ...], n_out: int, T: int, activation: str = "cq"):
         super().__init__()
+        self.activation = activation  # "cq" (spiking configurations) or "relu" (mlp-fp32)
         widths = [n_in, *hidden]
         self.hidden = nn.ModuleList(nn.Linear(widths[i], widths[i + 1]) for i in range(len(hidden)))
         self.out = nn.Linear(widths[-1], n_out)
@@ -107,9 +110,11 @@ class PolicyNet(nn.Module):
         if i == 0:
             w = w / self.quant.scale.view(1, -1)
         qmax = 2 ** (self.quant.weight_bits - 1) - 1
-        with torch.no_grad():
-            f = torch.maximum(w.abs().amax(dim=1), b.abs())
-            theta = torch.clamp(torch.floor(qmax / f), 1, 2**20)
+        input_max, steps = layer_input(i, self.quant.input_bits, self.T)
+        with torch.no_grad():  # the converter's own thresholds
+            theta = torch.as_tensor(neuron_thresholds(w.detach().numpy(), b.detach().numpy(),
+                                                      self.quant.weight_bits, input_max, steps, self.T),
+                                    dtype=w.dtype)
         wq = torch.clamp(_ste_round(w * theta[:, None]), -qmax, qmax)
         bq = torch.clamp(_ste_round(b * theta), -qmax, qmax)
         return wq, bq, theta
@@ -130,8 +135,11 @@ class PolicyNet(nn.Module):
             if theta is not None:
                 z = z / theta
             zs.append(z)
-            a = _CQ.apply(z, self.T)
+            a = self.act_fn(z)
         return zs
+
+    def act_fn(self, z: torch.Tensor) -> torch.Tensor:
+        return torch.relu(z) if self.activation == "relu" else _CQ.apply(z, self.T)
 
     def readout(self, a: torch.Tensor) -> torch.Tensor:
         if self.quant is None:
@@ -145,7 +153,7 @@ class PolicyNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         z = self.hidden_drive(x)[-1]
-        return self.readout(_CQ.apply(z, self.T))
+        return self.readout(self.act_fn(z))
 
 # ----------------------------------------------------------------------------- helpers
 
@@ -176,6 +184,8 @@ def _progress(total: int, desc: str, enabled: bool):
 
 
 class _Teacher:
+    """The teacher's Q-network as a plain torch MLP (SB3's QNetwork without its wrapper)."""
+
     def __init__(self, q_net: nn.Module):
         self.q_net = q_net
 
@@ -185,6 +195,61 @@ class _Teacher:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         return self.q_values(obs).argmax(axis=1)
+
+
+TEACHER_FORMAT = "hypersnn-codegen-teacher"
+
+
+def _mlp(n_in: int, arch: list[int], n_out: int) -> nn.Sequential:
+    widths = [n_in, *arch]
+    mods: list[nn.Module] = []
+    for a, b in zip(widths[:-1], widths[1:]):
+        mods += [nn.Linear(a, b), nn.ReLU()]
+    mods.append(nn.Linear(widths[-1], n_out))
+    return nn.Sequential(*mods)
+
+
+def _teacher_key(task: Task, seed: int, timesteps: int) -> dict:
+    return {"task": task.env_id, "seed": seed, "timesteps": timesteps,
+            "net_arch": list(task.teacher["net_arch"])}
+
+
+def load_teacher(path: str, task: Task, seed: int, timesteps: int) -> tuple[_Teacher, dict]:
+    """A teacher saved by an earlier `train --teacher PATH` with the same task, seed and
+    budget (so reusing it gives the same checkpoint as retraining it)."""
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+        raise HypersnnError(f"--teacher {path}: not a readable teacher file ({type(e).__name__})") from None
+    if not isinstance(obj, dict) or obj.get("format") != TEACHER_FORMAT:
+        raise HypersnnError(f"--teacher {path}: not a hypersnn-codegen teacher file")
+    want = _teacher_key(task, seed, timesteps)
+    if obj.get("key") != want:
+        raise HypersnnError(f"--teacher {path}: was trained for {obj.get('key')}, this run needs {want}")
+    probe = gym.make(task.env_id)
+    net = _mlp(int(probe.observation_space.shape[0]), want["net_arch"], int(probe.action_space.n))
+    try:
+        net.load_state_dict(obj["state_dict"])
+    except (RuntimeError, KeyError, TypeError) as e:
+        raise HypersnnError(f"--teacher {path}: its network does not fit ({str(e).splitlines()[0]})") from None
+    return _Teacher(net), dict(obj["stage"], cached=True)
+
+
+def save_teacher(path: str, teacher: _Teacher, stage: dict, task: Task, seed: int, timesteps: int) -> None:
+    import os
+    import tempfile
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    os.close(fd)
+    try:
+        torch.save({"format": TEACHER_FORMAT, "key": _teacher_key(task, seed, timesteps),
+                    "state_dict": teacher.q_net.state_dict(), "stage": stage}, tmp)
+        os.replace(tmp, p)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def _validate(policy, task: Task, seed: int, episodes: int) -> tuple[float, float]:
@@ -206,9 +271,10 @@ def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log) ->
     env = make_vec_env(task.env_id, n_envs=n_envs, seed=TRAIN_SEED_BASE + 1000 * seed, wrapper_class=wrapper)
     dqn = DQN("MlpPolicy", env, policy_kwargs=dict(net_arch=net_arch), seed=seed, device="cpu",
               verbose=0, **cfg)
-    teacher = _Teacher(dqn.q_net)
+    teacher = _Teacher(dqn.q_net.q_net)
     best = {"reward": -np.inf, "state": None, "step": 0}
-    every = 2000
+    every = task.check_every
+    t0 = time.time()
 
     class Callback(BaseCallback):
         def __init__(self):
@@ -225,7 +291,7 @@ def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log) ->
             self.bar.set_postfix(val_reward=f"{mean:.0f}")
             if mean > best["reward"]:
                 best.update(reward=mean, state=copy.deepcopy(dqn.q_net.state_dict()), step=self.num_timesteps)
-            return mean < task.eval_max_steps  # solved: every validation episode hit the cap
+            return mean < task.solved_reward  # solved: more training cannot gain much
 
         def _on_training_end(self) -> None:
             self.bar.close()
@@ -238,7 +304,8 @@ def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log) ->
     log(f"teacher: DQN {net_arch} after {dqn.num_timesteps} steps (best at {best['step']}): "
         f"validation reward {mean:.1f} +- {std:.1f}")
     return teacher, {"name": "teacher", "description": f"SB3 DQN float MLP {net_arch}",
-                     "env_steps": int(dqn.num_timesteps), "reward_mean": mean, "reward_std": std}
+                     "env_steps": int(dqn.num_timesteps), "best_step": int(best["step"]),
+                     "reward_mean": mean, "reward_std": std, "wall_time_s": round(time.time() - t0, 1)}
 
 
 # ----------------------------------------------------------------------------- stages 2-4
@@ -305,11 +372,15 @@ def _torch_policy(fn):
     return policy
 
 
+def config_bits(config: str) -> int:
+    """Bit width of input and weights of a configuration ("x-bit input + x-bit SNN")."""
+    return 32 if config in ("snn32", "snn32-hdc", "mlp-fp32") else 8
+
+
 def _integer_model(net: PolicyNet, task: Task, scale: np.ndarray, T: int, bits: int,
                    hdc: tuple[np.ndarray, np.ndarray] | None) -> IntegerModel:
-    ck = _checkpoint_dict(net, task, scale, T, bits, hdc, config="snn8-hdc" if hdc else "snn8",
-                          metadata={})
-    return build_model(ck)
+    config = f"snn{bits}-hdc" if hdc else f"snn{bits}"
+    return build_model(_checkpoint_dict(net, task, scale, T, bits, hdc, config=config, metadata={}))
 
 
 def _float_layers(net: PolicyNet):
@@ -320,22 +391,27 @@ def _float_layers(net: PolicyNet):
 
 def _checkpoint_dict(net: PolicyNet, task: Task, scale: np.ndarray, T: int, bits: int,
                      hdc, config: str, metadata: dict) -> dict:
-    hidden = convert_hidden(_float_layers(net), scale, T, bits, bits)
     t32 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
     t64 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.int64))  # noqa: E731
+    floating = config == "mlp-fp32"
     ck = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "task": task.env_id, "config": config,
         "architecture": {"n_inputs": net.hidden[0].in_features, "hidden": list(task.hidden),
-                         "n_actions": int(net.out.out_features), "output": "hdc" if hdc else "readout"},
-        "activation": "cq", "T": T, "input_bits": bits, "weight_bits": bits,
+                         "n_actions": int(net.out.out_features),
+                         "output": "linear" if floating else "hdc" if hdc else "readout"},
+        "activation": net.activation, "T": T, "input_bits": bits, "weight_bits": bits,
         "input_range": t32(task.input_range), "input_scale": t32(scale),
         "float_params": {"hidden": [{"weight": t32(w), "bias": t32(b)} for w, b in _float_layers(net)],
                          "output": {"weight": t32(net.out.weight.detach()), "bias": t32(net.out.bias.detach())}},
-        "int_params": {"hidden": [{"weight": t64(l.weight), "bias": t64(l.bias), "threshold": t64(l.threshold)}
-                                  for l in hidden], "readout": None},
+        "int_params": None,
         "hdc": None,
         "metadata": metadata,
     }
+    if floating:
+        return ck
+    hidden = convert_hidden(_float_layers(net), scale, T, bits, bits)
+    ck["int_params"] = {"hidden": [{"weight": t64(l.weight), "bias": t64(l.bias), "threshold": t64(l.threshold)}
+                                   for l in hidden], "readout": None}
     if hdc:
         labels, mask = hdc
         ck["hdc"] = {"labels": torch.as_tensor(labels, dtype=torch.uint8),
@@ -357,15 +433,35 @@ def _log(message: str) -> None:
     tqdm.write(message)  # keeps progress bars intact
 
 
-def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T: int = 1,
-          bits: int = 8, progress: bool = True, log=_log, command: str = "") -> dict:
-    """Run every stage and write the checkpoint to `out`; returns the checkpoint dict."""
+STUDENT_ROUNDS = 8
+SNN_ROUNDS = 6
+
+
+def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timesteps: int | None = None,
+          T: int = 1, teacher_path: str | None = None, progress: bool = True, log=_log,
+          command: str = "") -> dict:
+    """Run the stages of `config` and write the checkpoint to `out`; returns the checkpoint.
+
+    config: "mlp-fp32" (teacher -> float ReLU student), "snn8"/"snn32" (-> CQ student ->
+    quantization-aware SNN with integer readout), "snn8-hdc"/"snn32-hdc" (-> HDC output).
+    teacher_path: reuse the teacher saved there by an earlier run with the same task, seed
+    and budget, or save this run's teacher there (configs of one task can share it).
+    """
+    from .checkpoint import CONFIGS, save
+
     task = get_task(env_id)
+    if config not in CONFIGS:
+        raise HypersnnError(f"--config {config!r}: expected one of {', '.join(CONFIGS)}")
     if not 1 <= T <= 64:
         raise HypersnnError(f"--T {T}: expected 1..64")
+    if config == "mlp-fp32" and T != 1:
+        raise HypersnnError(f"--T {T}: the mlp-fp32 baseline has no time steps (use T 1)")
     timesteps = task.timesteps if timesteps is None else timesteps
     if timesteps < 1:
         raise HypersnnError(f"--timesteps {timesteps}: expected a positive number")
+    bits = config_bits(config)
+    use_hdc = config.endswith("-hdc")
+    floating = config == "mlp-fp32"
     t0 = time.time()
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # tiny networks: threads cost more than they give, and 1 is deterministic
@@ -373,18 +469,27 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
         torch.manual_seed(seed)
         rng = np.random.default_rng(seed)
         gen = torch.Generator().manual_seed(seed)
-        teacher, teacher_stage = train_teacher(task, seed, timesteps, progress, log)
+        if teacher_path and Path(teacher_path).exists():
+            teacher, teacher_stage = load_teacher(teacher_path, task, seed, timesteps)
+            log(f"teacher: reused {teacher_path} (validation reward {teacher_stage['reward_mean']:.1f})")
+        else:
+            teacher, teacher_stage = train_teacher(task, seed, timesteps, progress, log)
+            if teacher_path:
+                save_teacher(teacher_path, teacher, teacher_stage, task, seed, timesteps)
+        # the same generator state whether the teacher was trained or reused
+        torch.manual_seed(seed)
         stages = [teacher_stage]
 
         probe = gym.make(task.env_id)
         n_in, n_act = int(probe.observation_space.shape[0]), int(probe.action_space.n)
         scale = input_scale(np.asarray(task.input_range), bits)
-        net = PolicyNet(n_in, task.hidden, n_act, T)
+        net = PolicyNet(n_in, task.hidden, n_act, T, activation="relu" if floating else "cq")
         data = _Dataset()
         data.add(_collect(teacher.act, task, rng, 32, epsilon=0.1))
         spread = np.concatenate(data.obs).std(axis=0)
         net.input_gain.copy_(torch.as_tensor(1.0 / np.maximum(spread, 1e-6), dtype=torch.float32))
-        rounds = {"student": 8, "snn": 6, "hdc": HDC_ROUNDS}
+        rounds = {"student": STUDENT_ROUNDS, "snn": 0 if floating else SNN_ROUNDS,
+                  "hdc": HDC_ROUNDS if use_hdc else 0}
         bar = _progress(sum(rounds.values()), "student", progress)
 
         def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
@@ -398,85 +503,55 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
                 bar.set_postfix(stage=name, val_reward=f"{mean:.0f}")
                 if mean > best[0]:
                     best = (mean, (copy.deepcopy(net.state_dict()), extra), std)
-                if mean >= task.eval_max_steps:
-                    break  # every validation episode reached the cap; more rounds add nothing
+                if mean >= task.solved_reward:
+                    break  # more rounds cannot gain meaningfully
                 data.add(_collect(policy, task, rng, 16, epsilon=0.05))
             net.load_state_dict(best[1][0])
             return best[0], best[2], best[1][1]
 
-        # stage 2: float student with the clamp-and-quantize activation
-        mean, std, _ = run_stage("student", _cross_entropy(net), net.parameters, lambda: _torch_policy(net), 4, 1e-2)
-        stages.append({"name": "student", "description": f"float Fc{list(task.hidden)} + CQ(T={T}), distilled",
+        def float_policy():
+            return build_model(_checkpoint_dict(net, task, scale, 1, bits, None, "mlp-fp32", {})).act_batch
+
+        # stage 2: the paper's network in float, with its activation, distilled (DAgger)
+        act_name = "ReLU" if floating else f"CQ(T={T})"
+        mean, std, _ = run_stage("student", _cross_entropy(net), net.parameters,
+                                 float_policy if floating else lambda: _torch_policy(net), 4, 1e-2)
+        stages.append({"name": "student", "description": f"float Fc{list(task.hidden)} + {act_name}, distilled",
                        "reward_mean": mean, "reward_std": std})
-        log(f"student: float CQ network {list(task.hidden)}: validation reward {mean:.1f} +- {std:.1f}")
+        log(f"student: float {act_name} network {list(task.hidden)}: validation reward {mean:.1f} +- {std:.1f}")
+        hdc = None
 
-        # stage 3: quantization-aware fine-tuning, then the integer SNN with integer readout
-        net.quant = QuantSpec(torch.as_tensor(scale), bits, bits)
-        mean, std, _ = run_stage("snn", _cross_entropy(net), net.parameters,
-                                 lambda: _integer_model(net, task, scale, T, bits, None).act_batch, 3, 3e-3)
-        stages.append({"name": "snn", "description": f"{bits}-bit input + {bits}-bit SNN (T={T}), integer readout",
-                       "reward_mean": mean, "reward_std": std})
-        log(f"snn: {bits}-bit integer SNN: validation reward {mean:.1f} +- {std:.1f}")
+        if not floating:
+            # stage 3: quantization-aware fine-tuning, then the integer SNN with integer readout
+            net.quant = QuantSpec(torch.as_tensor(scale), bits, bits)
+            mean, std, _ = run_stage("snn", _cross_entropy(net), net.parameters,
+                                     lambda: _integer_model(net, task, scale, T, bits, None).act_batch, 3, 3e-3)
+            stages.append({"name": "snn", "description": f"{bits}-bit input + {bits}-bit SNN (T={T}), "
+                           "integer readout", "reward_mean": mean, "reward_std": std})
+            log(f"snn: {bits}-bit integer SNN: validation reward {mean:.1f} +- {std:.1f}")
 
-        # stage 4: HDC labels (Algorithm 3), pruning, fine-tuning towards the labels.
-        # Each round tunes the hidden layers towards the current labels, then recomputes
-        # the labels from the tuned network: the kept model is always "network + the
-        # labels Algorithm 3 gives for it".
-        state = {}
-
-        def make_labels():
-            model = _integer_model(net, task, scale, T, bits, None)
-            obs = np.concatenate(data.obs)
-            queries, classes = _queries(model, obs), teacher.act(obs)
-            labels = hdc_labels(queries, classes, n_act)
-            mask = hdc_mask(labels)
-            if not mask.any():  # degenerate: keep one position so the model stays valid
-                mask[0] = 1
-            state["hdc"] = (labels, mask)
-            # Fine-tuning target: every position votes for the class it fires most for
-            # (majority labels alone would leave undecided positions without gradient).
-            rates = np.stack([queries[classes == c].mean(axis=0) if np.any(classes == c)
-                              else np.zeros(queries.shape[1]) for c in range(n_act)])
-            code = (rates == rates.max(axis=0, keepdims=True)).astype(np.uint8)
-            width = task.hidden[-1]
-            state["neuron_code"] = torch.as_tensor(
-                code.reshape(n_act, T, width).mean(axis=1) > 0.5, dtype=torch.float32)
-            return state["hdc"]
-
-        make_labels()
-
-        def hdc_loss(obs, target, weight):
-            # The HDC decision itself, made differentiable: each neuron votes +1 for the
-            # classes its label position marks and -1 for the others; the votes of the
-            # (straight-through) CQ activations are the logits.
-            a = _CQ.apply(net.hidden_drive(obs)[-1], T)
-            votes = a @ (2 * state["neuron_code"] - 1).T
-            return (nn.functional.cross_entropy(HDC_BETA * votes, target, reduction="none") * weight).mean()
-
-        mean, std, hdc = run_stage(
-            "hdc", hdc_loss,
-            net.hidden.parameters,
-            lambda: _integer_model(net, task, scale, T, bits, state["hdc"]).act_batch,
-            HDC_EPOCHS, HDC_LR, after_round=make_labels)
+        if use_hdc:
+            hdc = _train_hdc(net, task, scale, T, bits, n_act, data, teacher, run_stage)
+            mean, std = hdc["reward_mean"], hdc["reward_std"]
+            hdc = hdc["labels"]
+            stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, {int(hdc[1].sum())} of "
+                           f"{hdc[1].size} positions kept", "reward_mean": mean, "reward_std": std})
+            log(f"hdc: SNN + HDC ({int(hdc[1].sum())}/{hdc[1].size} positions kept): validation reward "
+                f"{mean:.1f} +- {std:.1f}")
         bar.close()
-        stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, {int(hdc[1].sum())} of "
-                       f"{hdc[1].size} positions kept", "reward_mean": mean, "reward_std": std})
-        log(f"hdc: SNN + HDC ({int(hdc[1].sum())}/{hdc[1].size} positions kept): validation reward "
-            f"{mean:.1f} +- {std:.1f}")
 
-        final = _integer_model(net, task, scale, T, bits, hdc)
+        final = build_model(_checkpoint_dict(net, task, scale, T, bits, hdc, config, {}))
         rewards, _ = run_episodes(final.act_batch, task.env_id, 100, 0, task.eval_max_steps)
         wall = time.time() - t0
         metadata = {
             "seed": seed, "timesteps": timesteps, "teacher_env_steps": teacher_stage["env_steps"],
+            "teacher_reused": bool(teacher_stage.get("cached", False)),
             "wall_time_s": round(wall, 1),
             "eval_reward_mean": float(rewards.mean()), "eval_reward_std": float(rewards.std()),
             "eval_episodes": 100, "eval_seed": 0, "eval_max_steps": task.eval_max_steps,
             "stages": stages, "versions": _versions(), "command": command,
         }
-        ck = _checkpoint_dict(net, task, scale, T, bits, hdc, config=f"snn{bits}-hdc", metadata=metadata)
-        from .checkpoint import save
-
+        ck = _checkpoint_dict(net, task, scale, T, bits, hdc, config=config, metadata=metadata)
         save(ck, out)
         log(f"test: {rewards.mean():.1f} +- {rewards.std():.1f} over 100 episodes (seeds from 0, "
             f"cap {task.eval_max_steps}); wall time {wall:.1f} s; wrote {out}")
@@ -484,3 +559,49 @@ def train(env_id: str, out: str, seed: int = 0, timesteps: int | None = None, T:
     finally:
         torch.set_num_threads(threads)
 
+
+def _train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, data: _Dataset,
+               teacher: _Teacher, run_stage) -> dict:
+    """Stage 4: HDC labels (Algorithm 3), pruning, fine-tuning towards the labels.
+
+    Each round tunes the hidden layers towards the current labels, then recomputes the
+    labels from the tuned network: the kept model is always "network + the labels
+    Algorithm 3 gives for it"."""
+    state = {}
+
+    def make_labels():
+        model = _integer_model(net, task, scale, T, bits, None)
+        obs = np.concatenate(data.obs)
+        queries, classes = _queries(model, obs), teacher.act(obs)
+        labels = hdc_labels(queries, classes, n_act)
+        labels = refine_labels(queries, classes, data.tensors(teacher)[2].numpy(), labels)
+        mask = hdc_mask(labels)
+        if not mask.any():  # degenerate: keep one position so the model stays valid
+            mask[0] = 1
+        state["hdc"] = (labels, mask)
+        # Fine-tuning target: every position votes for the class it fires most for
+        # (majority labels alone would leave undecided positions without gradient).
+        rates = np.stack([queries[classes == c].mean(axis=0) if np.any(classes == c)
+                          else np.zeros(queries.shape[1]) for c in range(n_act)])
+        code = (rates == rates.max(axis=0, keepdims=True)).astype(np.uint8)
+        width = task.hidden[-1]
+        state["neuron_code"] = torch.as_tensor(
+            code.reshape(n_act, T, width).mean(axis=1) > 0.5, dtype=torch.float32)
+        return state["hdc"]
+
+    make_labels()
+
+    def hdc_loss(obs, target, weight):
+        # The HDC decision itself, made differentiable: the logit of class c is minus the
+        # Hamming distance between the (straight-through) CQ activations a and the class
+        # code L_c, up to the class-independent |a|: 2 a.L_c - |L_c|.
+        a = _CQ.apply(net.hidden_drive(obs)[-1], T)
+        code = state["neuron_code"]
+        logits = 2 * a @ code.T - code.sum(dim=1)
+        return (nn.functional.cross_entropy(HDC_BETA * logits, target, reduction="none") * weight).mean()
+
+    mean, std, labels = run_stage(
+        "hdc", hdc_loss, net.hidden.parameters,
+        lambda: _integer_model(net, task, scale, T, bits, state["hdc"]).act_batch,
+        HDC_EPOCHS, HDC_LR, after_round=make_labels)
+    return {"labels": labels, "reward_mean": mean, "reward_std": std}

@@ -21,16 +21,16 @@ import numpy as np
 
 from .codegen import render, render_shim, write_files
 from .errors import HypersnnError
-from .reference import IntegerModel
+from .reference import FloatModel, IntegerModel
 
 CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 
 _CDEF = """
 int hsnn_shim_trace_len(void);
 void hsnn_shim_act(const float *obs, int32_t *actions, size_t n);
-void hsnn_shim_act_q(const int32_t *xq, int32_t *actions, size_t n);
 void hsnn_shim_trace(const float *obs, int64_t *out, size_t n);
 """
+_CDEF_Q = "void hsnn_shim_act_q(const int32_t *xq, int32_t *actions, size_t n);"
 
 
 def find_compiler(cc: str | None = None) -> str:
@@ -44,7 +44,7 @@ def find_compiler(cc: str | None = None) -> str:
 class CompiledModel:
     """The exported C of one model, compiled into a shared library and loaded via cffi."""
 
-    def __init__(self, model: IntegerModel, name: str = "model", cc: str | None = None,
+    def __init__(self, model: IntegerModel | FloatModel, name: str = "model", cc: str | None = None,
                  extra_flags: tuple[str, ...] = ()):
         self.model = model
         self.fields = model.trace_fields()
@@ -62,7 +62,7 @@ class CompiledModel:
                 first = next((l for l in proc.stderr.splitlines() if "error" in l), proc.stderr.strip()[:300])
                 raise HypersnnError(f"the generated C did not compile with {' '.join(cmd[:1] + self.flags)}: {first}")
             self.ffi = cffi.FFI()
-            self.ffi.cdef(_CDEF)
+            self.ffi.cdef(_CDEF + (_CDEF_Q if isinstance(model, IntegerModel) else ""))
             self.lib = self.ffi.dlopen(str(so))  # the mapping survives the file's deletion
         if self.lib.hsnn_shim_trace_len() != self.trace_len:
             raise HypersnnError("internal error: C trace layout differs from the reference")
@@ -91,6 +91,19 @@ class CompiledModel:
 
     def trace_batch(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         return unflatten(self.trace_flat(obs), self.fields)
+
+
+def float_bits(values: np.ndarray) -> np.ndarray:
+    """float32 values as their bit patterns (int64), every NaN as the canonical quiet NaN,
+    as the verify shim writes them."""
+    v = np.asarray(values, dtype=np.float32)
+    bits = v.view(np.uint32).astype(np.int64)
+    return np.where(np.isnan(v), 0x7FC00000, bits)
+
+
+def as_integers(trace: dict[str, np.ndarray], fields) -> dict[str, np.ndarray]:
+    """A reference trace with float fields replaced by their bit patterns."""
+    return {f.name: float_bits(trace[f.name]) if f.ctype == "float" else trace[f.name] for f in fields}
 
 
 def flatten(trace: dict[str, np.ndarray], fields) -> np.ndarray:
@@ -138,12 +151,19 @@ def _columns(fields) -> list[tuple[str, int, int]]:
     return [(f.name, int(a), int(b)) for f, a, b in zip(fields, edges[:-1], edges[1:])]
 
 
-def compare(model: IntegerModel, compiled: CompiledModel, obs: np.ndarray, cmp: Comparison) -> np.ndarray:
-    """Compare the C's trace, act and act_q entries with the reference on a batch (one
-    sample counts once however many entries differ); returns the C's actions."""
-    ref = model.trace_batch(obs)
+def compare(model: IntegerModel | FloatModel, compiled: CompiledModel, obs: np.ndarray,
+            cmp: Comparison) -> np.ndarray:
+    """Compare the C's trace and action entries (act, and act_q for integer models) with the
+    reference on a batch (one sample counts once however many entries differ); returns the
+    C's actions."""
+    ref = as_integers(model.trace_batch(obs), compiled.fields)
     c_flat = compiled.trace_flat(obs)
-    entries = np.stack([compiled.act_batch(obs), compiled.act_q_batch(ref["input_q"])], axis=1)
+    entries = [compiled.act_batch(obs)]
+    names = ["act"]
+    if isinstance(model, IntegerModel):
+        entries.append(compiled.act_q_batch(ref["input_q"]))
+        names.append("act_q")
+    entries = np.stack(entries, axis=1)
     expected = ref["action"][:, None]
     n = obs.shape[0]
     columns = _columns(compiled.fields)
@@ -151,9 +171,9 @@ def compare(model: IntegerModel, compiled: CompiledModel, obs: np.ndarray, cmp: 
     if differs or (entries != expected).any():
         # rare, so only now join the columns to attribute each mismatch to its fields
         width = c_flat.shape[1]
-        cmp.add(np.concatenate([flatten(ref, compiled.fields), np.repeat(expected, 2, axis=1)], axis=1),
+        cmp.add(np.concatenate([flatten(ref, compiled.fields), np.repeat(expected, len(names), axis=1)], axis=1),
                 np.concatenate([c_flat, entries], axis=1), obs,
-                columns + [("act", width, width + 1), ("act_q", width + 1, width + 2)])
+                columns + [(nm, width + k, width + k + 1) for k, nm in enumerate(names)])
     else:
         cmp.samples += n
     return c_flat[:, -1]
@@ -161,14 +181,22 @@ def compare(model: IntegerModel, compiled: CompiledModel, obs: np.ndarray, cmp: 
 
 # ------------------------------------------------------------------ test observations
 
-def edge_observations(model: IntegerModel, rng: np.random.Generator, combos: int = 20000) -> np.ndarray:
+def _input_grid(model) -> tuple[np.ndarray, int]:
+    """(scale, qmax) of the model's input quantizer; float models have none, so the 8-bit
+    grid of their input range stands in (its steps are just more test points)."""
+    if isinstance(model, IntegerModel):
+        return model.quantizer.scale.astype(np.float32), model.quantizer.qmax
+    m = np.asarray(model.info["input_range"], dtype=np.float64)
+    return (127.0 / m).astype(np.float32), 127
+
+
+def edge_observations(model, rng: np.random.Generator, combos: int = 20000) -> np.ndarray:
     """0, -0.0, the range limits, 10x the range, NaN, +-inf, +-FLT_MAX, denormals, and the
     observations whose scaled value lands exactly on a quantization step (and one ulp to
     either side), each alone in every component, then mixed across components."""
     f32 = np.finfo(np.float32)
     n = model.n_inputs
-    scale = model.quantizer.scale.astype(np.float32)
-    qmax = model.quantizer.qmax
+    scale, qmax = _input_grid(model)
     per_input = []
     for i in range(n):
         m = np.float32(model.info["input_range"][i]) if "input_range" in model.info else np.float32(qmax / scale[i])
@@ -197,12 +225,12 @@ def edge_observations(model: IntegerModel, rng: np.random.Generator, combos: int
     return np.concatenate(rows)
 
 
-def random_observations(model: IntegerModel, rng: np.random.Generator, count: int) -> np.ndarray:
+def random_observations(model, rng: np.random.Generator, count: int) -> np.ndarray:
     """Half uniform within twice the input range, a quarter near quantization steps, a
     quarter arbitrary float32 bit patterns (NaNs with payloads, infinities, denormals)."""
     n = model.n_inputs
-    scale = model.quantizer.scale.astype(np.float64)
-    qmax = model.quantizer.qmax
+    scale, qmax = _input_grid(model)
+    scale = scale.astype(np.float64)
     m = qmax / scale
     a = count // 2
     b = count // 4
@@ -219,9 +247,8 @@ def random_observations(model: IntegerModel, rng: np.random.Generator, count: in
 
 def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, seed: int = 0,
            random_inputs: int = 100_000, progress: bool = True, log=print, name: str | None = None) -> dict:
-    import gymnasium as gym
-
     from .checkpoint import build_model, read
+    from .evaluate import default_max_steps
     from .codegen import default_name
     from .rollout import run_episodes
 
@@ -229,15 +256,9 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
         raise HypersnnError("--episodes and --random-inputs must be >= 0")
     ck = read(model_path)
     model = build_model(ck)
-    if not isinstance(model, IntegerModel):
-        raise HypersnnError("verify: FP32 (mlp-fp32) models have no C export in this version")
     task = ck["task"]
-    try:
-        spec = gym.spec(task)
-    except gym.error.Error:
-        raise HypersnnError(f"{model_path}: task {task!r} is not a Gymnasium environment here") from None
     if max_steps is None:
-        max_steps = int(spec.max_episode_steps or 1000)
+        max_steps = default_max_steps(task)
     if max_steps < 1:
         raise HypersnnError(f"--max-steps {max_steps}: expected >= 1")
     compiled = CompiledModel(model, name or default_name(model_path))
