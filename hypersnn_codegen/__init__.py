@@ -7,6 +7,12 @@ output) from training to bit-exact header-only C.
     model.trace(obs)    # every intermediate: input_q, layer currents, spikes, query, distances
 """
 
+import os as _os
+
+# gymnasium's Box2D tasks import pygame, which would print a banner on stdout (ours is for
+# tables and JSON).
+_os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+
 __version__ = "0.1.0"
 
 

@@ -50,8 +50,11 @@ def cmd_train(a) -> int:
     if out.exists() and out.is_dir():
         raise HypersnnError(f"--out {a.out}: is a directory; give a checkpoint file path")
     command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
+    from .train import FULL, QUICK
+
     train(a.env, str(out), config=a.config, seed=a.seed, timesteps=a.timesteps, T=a.T,
-          teacher_path=a.teacher, progress=not a.quiet, command=command)
+          teacher_path=a.teacher, progress=not a.quiet, command=command,
+          budget=QUICK if a.quick else FULL)
     return 0
 
 
@@ -115,6 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="DQN teacher budget in environment steps (default: the task's; "
                         "training stops early once the teacher is solved)")
     t.add_argument("--T", type=int, default=1, help="SNN time steps (default 1)")
+    t.add_argument("--quick", action="store_true",
+                   help="smoke-test budget (a few short rounds and episodes) to check the pipeline; "
+                        "not for real models")
     t.add_argument("--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=cmd_train)
 

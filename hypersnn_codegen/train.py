@@ -26,6 +26,7 @@ final model is evaluated on the test seeds 0..99 (what `verify` uses by default)
 from __future__ import annotations
 
 import copy
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -209,12 +210,12 @@ def _mlp(n_in: int, arch: list[int], n_out: int) -> nn.Sequential:
     return nn.Sequential(*mods)
 
 
-def _teacher_key(task: Task, seed: int, timesteps: int) -> dict:
+def _teacher_key(task: Task, seed: int, timesteps: int, budget: "Budget") -> dict:
     return {"task": task.env_id, "seed": seed, "timesteps": timesteps,
-            "net_arch": list(task.teacher["net_arch"])}
+            "net_arch": list(task.teacher["net_arch"]), "budget": dataclasses.asdict(budget)}
 
 
-def load_teacher(path: str, task: Task, seed: int, timesteps: int) -> tuple[_Teacher, dict]:
+def load_teacher(path: str, task: Task, seed: int, timesteps: int, budget: "Budget") -> tuple[_Teacher, dict]:
     """A teacher saved by an earlier `train --teacher PATH` with the same task, seed and
     budget (so reusing it gives the same checkpoint as retraining it)."""
     try:
@@ -223,7 +224,7 @@ def load_teacher(path: str, task: Task, seed: int, timesteps: int) -> tuple[_Tea
         raise HypersnnError(f"--teacher {path}: not a readable teacher file ({type(e).__name__})") from None
     if not isinstance(obj, dict) or obj.get("format") != TEACHER_FORMAT:
         raise HypersnnError(f"--teacher {path}: not a hypersnn-codegen teacher file")
-    want = _teacher_key(task, seed, timesteps)
+    want = _teacher_key(task, seed, timesteps, budget)
     if obj.get("key") != want:
         raise HypersnnError(f"--teacher {path}: was trained for {obj.get('key')}, this run needs {want}")
     probe = gym.make(task.env_id)
@@ -235,7 +236,8 @@ def load_teacher(path: str, task: Task, seed: int, timesteps: int) -> tuple[_Tea
     return _Teacher(net), dict(obj["stage"], cached=True)
 
 
-def save_teacher(path: str, teacher: _Teacher, stage: dict, task: Task, seed: int, timesteps: int) -> None:
+def save_teacher(path: str, teacher: _Teacher, stage: dict, task: Task, seed: int, timesteps: int,
+                 budget: "Budget") -> None:
     import os
     import tempfile
 
@@ -244,7 +246,7 @@ def save_teacher(path: str, teacher: _Teacher, stage: dict, task: Task, seed: in
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
     os.close(fd)
     try:
-        torch.save({"format": TEACHER_FORMAT, "key": _teacher_key(task, seed, timesteps),
+        torch.save({"format": TEACHER_FORMAT, "key": _teacher_key(task, seed, timesteps, budget),
                     "state_dict": teacher.q_net.state_dict(), "stage": stage}, tmp)
         os.replace(tmp, p)
     finally:
@@ -259,7 +261,8 @@ def _validate(policy, task: Task, seed: int, episodes: int) -> tuple[float, floa
 
 # ----------------------------------------------------------------------------- stage 1
 
-def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log) -> tuple[_Teacher, dict]:
+def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log,
+                  budget: Budget) -> tuple[_Teacher, dict]:
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
@@ -287,7 +290,7 @@ def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log) ->
             if self.num_timesteps < self.next_check:
                 return True
             self.next_check += every
-            mean, _ = _validate(teacher.act, task, seed, 16)
+            mean, _ = _validate(teacher.act, task, seed, budget.teacher_validation)
             self.bar.set_postfix(val_reward=f"{mean:.0f}")
             if mean > best["reward"]:
                 best.update(reward=mean, state=copy.deepcopy(dqn.q_net.state_dict()), step=self.num_timesteps)
@@ -300,7 +303,7 @@ def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log) ->
     if best["state"] is not None:
         dqn.q_net.load_state_dict(best["state"])
     env.close()
-    mean, std = _validate(teacher.act, task, seed, 32)
+    mean, std = _validate(teacher.act, task, seed, budget.validation)
     log(f"teacher: DQN {net_arch} after {dqn.num_timesteps} steps (best at {best['step']}): "
         f"validation reward {mean:.1f} +- {std:.1f}")
     return teacher, {"name": "teacher", "description": f"SB3 DQN float MLP {net_arch}",
@@ -433,13 +436,31 @@ def _log(message: str) -> None:
     tqdm.write(message)  # keeps progress bars intact
 
 
-STUDENT_ROUNDS = 8
-SNN_ROUNDS = 6
+@dataclass(frozen=True)
+class Budget:
+    """How much work each stage does. FULL is what shipped models use; QUICK (`--quick`)
+    only proves the pipeline runs end to end (tests, smoke checks): its models are not
+    meant to be good."""
+
+    student_rounds: int = 8
+    snn_rounds: int = 6
+    hdc_rounds: int = HDC_ROUNDS
+    first_collect: int = 32  # teacher episodes that seed the DAgger data set
+    collect: int = 16  # student episodes added per round
+    validation: int = 32  # validation episodes per round
+    teacher_validation: int = 16
+    test_episodes: int = 100
+    max_steps: int | None = None  # episode cap for training and test, if not the task's
+
+
+FULL = Budget()
+QUICK = Budget(student_rounds=2, snn_rounds=1, hdc_rounds=1, first_collect=4, collect=2, validation=4,
+               teacher_validation=4, test_episodes=5, max_steps=200)
 
 
 def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timesteps: int | None = None,
           T: int = 1, teacher_path: str | None = None, progress: bool = True, log=_log,
-          command: str = "") -> dict:
+          command: str = "", budget: Budget = FULL) -> dict:
     """Run the stages of `config` and write the checkpoint to `out`; returns the checkpoint.
 
     config: "mlp-fp32" (teacher -> float ReLU student), "snn8"/"snn32" (-> CQ student ->
@@ -450,6 +471,8 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
     from .checkpoint import CONFIGS, save
 
     task = get_task(env_id)
+    if budget.max_steps is not None:
+        task = dataclasses.replace(task, eval_max_steps=min(task.eval_max_steps, budget.max_steps))
     if config not in CONFIGS:
         raise HypersnnError(f"--config {config!r}: expected one of {', '.join(CONFIGS)}")
     if not 1 <= T <= 64:
@@ -470,12 +493,12 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         rng = np.random.default_rng(seed)
         gen = torch.Generator().manual_seed(seed)
         if teacher_path and Path(teacher_path).exists():
-            teacher, teacher_stage = load_teacher(teacher_path, task, seed, timesteps)
+            teacher, teacher_stage = load_teacher(teacher_path, task, seed, timesteps, budget)
             log(f"teacher: reused {teacher_path} (validation reward {teacher_stage['reward_mean']:.1f})")
         else:
-            teacher, teacher_stage = train_teacher(task, seed, timesteps, progress, log)
+            teacher, teacher_stage = train_teacher(task, seed, timesteps, progress, log, budget)
             if teacher_path:
-                save_teacher(teacher_path, teacher, teacher_stage, task, seed, timesteps)
+                save_teacher(teacher_path, teacher, teacher_stage, task, seed, timesteps, budget)
         # the same generator state whether the teacher was trained or reused
         torch.manual_seed(seed)
         stages = [teacher_stage]
@@ -485,11 +508,11 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         scale = input_scale(np.asarray(task.input_range), bits)
         net = PolicyNet(n_in, task.hidden, n_act, T, activation="relu" if floating else "cq")
         data = _Dataset()
-        data.add(_collect(teacher.act, task, rng, 32, epsilon=0.1))
+        data.add(_collect(teacher.act, task, rng, budget.first_collect, epsilon=0.1))
         spread = np.concatenate(data.obs).std(axis=0)
         net.input_gain.copy_(torch.as_tensor(1.0 / np.maximum(spread, 1e-6), dtype=torch.float32))
-        rounds = {"student": STUDENT_ROUNDS, "snn": 0 if floating else SNN_ROUNDS,
-                  "hdc": HDC_ROUNDS if use_hdc else 0}
+        rounds = {"student": budget.student_rounds, "snn": 0 if floating else budget.snn_rounds,
+                  "hdc": budget.hdc_rounds if use_hdc else 0}
         bar = _progress(sum(rounds.values()), "student", progress)
 
         def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
@@ -498,14 +521,14 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
                 _fit(loss_fn, params(), data.tensors(teacher), epochs, lr, gen)
                 extra = after_round() if after_round else None
                 policy = policy_fn()
-                mean, std = _validate(policy, task, seed, 32)
+                mean, std = _validate(policy, task, seed, budget.validation)
                 bar.update(1)
                 bar.set_postfix(stage=name, val_reward=f"{mean:.0f}")
                 if mean > best[0]:
                     best = (mean, (copy.deepcopy(net.state_dict()), extra), std)
                 if mean >= task.solved_reward:
                     break  # more rounds cannot gain meaningfully
-                data.add(_collect(policy, task, rng, 16, epsilon=0.05))
+                data.add(_collect(policy, task, rng, budget.collect, epsilon=0.05))
             net.load_state_dict(best[1][0])
             return best[0], best[2], best[1][1]
 
@@ -541,19 +564,20 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         bar.close()
 
         final = build_model(_checkpoint_dict(net, task, scale, T, bits, hdc, config, {}))
-        rewards, _ = run_episodes(final.act_batch, task.env_id, 100, 0, task.eval_max_steps)
+        rewards, _ = run_episodes(final.act_batch, task.env_id, budget.test_episodes, 0, task.eval_max_steps)
         wall = time.time() - t0
         metadata = {
             "seed": seed, "timesteps": timesteps, "teacher_env_steps": teacher_stage["env_steps"],
             "teacher_reused": bool(teacher_stage.get("cached", False)),
             "wall_time_s": round(wall, 1),
             "eval_reward_mean": float(rewards.mean()), "eval_reward_std": float(rewards.std()),
-            "eval_episodes": 100, "eval_seed": 0, "eval_max_steps": task.eval_max_steps,
+            "eval_episodes": budget.test_episodes, "eval_seed": 0, "eval_max_steps": task.eval_max_steps,
+            "config": config, "T": T, "budget": "full" if budget == FULL else dataclasses.asdict(budget),
             "stages": stages, "versions": _versions(), "command": command,
         }
         ck = _checkpoint_dict(net, task, scale, T, bits, hdc, config=config, metadata=metadata)
         save(ck, out)
-        log(f"test: {rewards.mean():.1f} +- {rewards.std():.1f} over 100 episodes (seeds from 0, "
+        log(f"test: {rewards.mean():.1f} +- {rewards.std():.1f} over {budget.test_episodes} episodes (seeds from 0, "
             f"cap {task.eval_max_steps}); wall time {wall:.1f} s; wrote {out}")
         return ck
     finally:

@@ -13,6 +13,23 @@ from hypersnn_codegen.layers import (HammingClassifier, InputQuantizer,  # noqa:
 from hypersnn_codegen.reference import IntegerModel  # noqa: E402
 
 
+def random_float_model(rng: np.random.Generator, n_in=None, widths=None, n_classes=None) -> "FloatModel":
+    """A random FP32 MLP (ReLU hidden layers, linear output) like the mlp-fp32 baseline."""
+    from hypersnn_codegen.layers import FloatLinear
+    from hypersnn_codegen.reference import FloatModel
+
+    n_in = n_in or int(rng.integers(1, 9))
+    widths = widths or [int(rng.integers(1, 40)) for _ in range(int(rng.integers(1, 4)))]
+    n_classes = n_classes or int(rng.integers(2, 5))
+    layers, fan_in = [], n_in
+    for k, w in enumerate([*widths, n_classes]):
+        layers.append(FloatLinear(weight=rng.normal(0, 1, (w, fan_in)).astype(np.float32),
+                                  bias=rng.normal(0, 0.5, w).astype(np.float32),
+                                  activation="none" if k == len(widths) else "relu"))
+        fan_in = w
+    return FloatModel(layers, {"task": "test", "config": "mlp-fp32", "input_range": [2.0] * n_in})
+
+
 def random_integer_model(rng: np.random.Generator, n_in=None, widths=None, n_classes=None, T=None,
                          input_bits=8, weight_bits=8, output=None) -> IntegerModel:
     """A random but valid integer model: weights anywhere in their range, thresholds small
@@ -26,8 +43,11 @@ def random_integer_model(rng: np.random.Generator, n_in=None, widths=None, n_cla
     quant = InputQuantizer(scale=rng.uniform(5, 60, n_in).astype(np.float32), bits=input_bits)
     hidden, fan_in, in_max = [], n_in, qin
     for i, w in enumerate(widths):
-        weight = rng.integers(-qw, qw + 1, (w, fan_in))
-        bias = rng.integers(-qw, qw + 1, w)
+        # wide layers: keep the worst case within 64 bits, as the converter does
+        steps = 1 if i == 0 else T
+        lim = min(qw, 2**61 // ((fan_in * in_max + 1) * steps * T))
+        weight = rng.integers(-lim, lim + 1, (w, fan_in))
+        bias = rng.integers(-lim, lim + 1, w)
         scale = max(1, int(np.abs(weight).sum(axis=1).mean() * in_max / 4))
         theta = rng.integers(1, scale + 1, w)
         hidden.append(SpikingLinear(weight=weight, bias=bias, threshold=theta, T=T,

@@ -13,7 +13,7 @@ from hypersnn_codegen.codegen import render
 from hypersnn_codegen.verify import (CompiledModel, Comparison, compare, edge_observations,
                                      random_observations, verify)
 
-from conftest import random_integer_model
+from conftest import random_float_model, random_integer_model
 
 STRICT = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 
@@ -29,6 +29,41 @@ def test_random_models_c_equals_reference(seed, gcc):
     compare(model, compiled, random_observations(model, rng, 20000), cmp)
     assert cmp.samples > 20000
     assert cmp.mismatches == 0, cmp.fields
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_32_bit_models_c_equals_reference(seed, gcc):
+    rng = np.random.default_rng(100 + seed)
+    model = random_integer_model(rng, input_bits=32, weight_bits=32)
+    assert any(layer.acc_ctype == "int64_t" for layer in model.hidden)
+    compiled = CompiledModel(model, f"wide{seed}")
+    cmp = Comparison()
+    compare(model, compiled, edge_observations(model, rng, combos=2000), cmp)
+    compare(model, compiled, random_observations(model, rng, 20000), cmp)
+    assert cmp.mismatches == 0, cmp.fields
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_float_models_c_equals_reference(seed, gcc):
+    """The FP32 baseline's C: every pre-activation, activation and the action bit for bit,
+    NaN, infinities and denormals included."""
+    rng = np.random.default_rng(200 + seed)
+    model = random_float_model(rng)
+    compiled = CompiledModel(model, f"flt{seed}")
+    cmp = Comparison()
+    compare(model, compiled, edge_observations(model, rng, combos=2000), cmp)
+    compare(model, compiled, random_observations(model, rng, 20000), cmp)
+    assert cmp.samples > 20000
+    assert cmp.mismatches == 0, cmp.fields
+
+
+def test_float_argmax_semantics():
+    from hypersnn_codegen.layers import float_argmax
+
+    nan, inf = np.float32(np.nan), np.float32(np.inf)
+    q = np.array([[1, 2, 2], [nan, -inf, 0], [nan, nan, nan], [3, nan, 4], [-inf, nan, -inf], [0, -0.0, 0]],
+                 dtype=np.float32)
+    assert float_argmax(q).tolist() == [1, 2, 0, 2, 0, 0]
 
 
 def test_comparison_detects_a_changed_weight(gcc, tmp_path):
@@ -86,14 +121,19 @@ def test_header_compiles_strictly_two_tus_two_models(compiler, std, tmp_path, ex
         pytest.fail(f"{compiler} is required (the README's test command installs it)")
     m1 = hypersnn_codegen.load(example_model_path)
     m2 = random_integer_model(np.random.default_rng(7), n_in=4, widths=[5, 3], n_classes=3, T=3)
+    m3 = random_float_model(np.random.default_rng(8), n_in=4, widths=[6, 5], n_classes=2)
+    m4 = random_integer_model(np.random.default_rng(9), n_in=4, widths=[3], n_classes=2, T=2,
+                              input_bits=32, weight_bits=32)
     _write(tmp_path, m1, "pole")
     _write(tmp_path, m2, "other")
-    inc = ["-I", str(tmp_path / "pole"), "-I", str(tmp_path / "other")]
+    _write(tmp_path, m3, "base")
+    _write(tmp_path, m4, "wide")
+    inc = [x for d in ("pole", "other", "base", "wide") for x in ("-I", str(tmp_path / d))]
     ext = "cpp" if compiler == "g++" else "c"
     (tmp_path / f"a.{ext}").write_text(
-        '#include "pole.h"\n#include "other.h"\n'
+        '#include "pole.h"\n#include "other.h"\n#include "base.h"\n#include "wide.h"\n'
         "int use_a(const float *o);\n"
-        "int use_a(const float *o) { return pole_act(o) + 10 * other_act(o); }\n")
+        "int use_a(const float *o) { return pole_act(o) + 10 * (other_act(o) + base_act(o) + wide_act(o)); }\n")
     (tmp_path / f"main.{ext}").write_text(
         '#include "pole.h"\n'
         "int use_a(const float *o);\n"
