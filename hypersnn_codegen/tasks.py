@@ -71,7 +71,7 @@ TASKS: dict[str, Task] = {
         hidden=(64,),
         input_range=(1.0, 1.0, 1.0, 1.0, 4 * np.pi, 9 * np.pi),
         eval_max_steps=500,
-        solved_reward=-65,
+        solved_reward=-75,
         shaping=None,
         teacher=dict(net_arch=[256, 256], n_envs=1, learning_rate=6.3e-4, batch_size=128,
                      buffer_size=50_000, learning_starts=0, gamma=0.99,

@@ -10,7 +10,7 @@ import torch
 from conftest import ROOT, run_cli
 
 
-@pytest.mark.parametrize("sub", ["", "train", "export", "verify"])
+@pytest.mark.parametrize("sub", ["", "train", "export", "verify", "evaluate"])
 def test_help(sub):
     r = run_cli(*([sub] if sub else []), "--help")
     assert r.returncode == 0 and "usage: hypersnn-codegen" in r.stdout
@@ -148,3 +148,45 @@ def test_noneditable_install_carries_templates(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     assert "hypersnn_codegen/_data/templates/c/model.h.j2" in names
     assert "hypersnn_codegen/_data/runtime/hypersnn_runtime.h" in names
+
+
+def test_evaluate_table_json_and_backends_agree(tmp_path, example_model_path):
+    import json
+
+    ref_json, c_json = tmp_path / "ref.json", tmp_path / "c.json"
+    r = run_cli("evaluate", example_model_path, example_model_path, "--episodes", "6", "--max-steps", "80",
+                "--seed", "11", "--json", ref_json, "--quiet")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[0].startswith("| model") and len(lines) == 4  # header, rule, one row per model
+    assert "CartPole-v1" in lines[2] and "snn8-hdc" in lines[2] and "| 80 " in lines[2]
+    r = run_cli("evaluate", example_model_path, "--episodes", "6", "--max-steps", "80", "--seed", "11",
+                "--backend", "c", "--json", c_json, "--quiet")
+    assert r.returncode == 0, r.stderr
+    ref = json.loads(ref_json.read_text())["results"][0]
+    c = json.loads(c_json.read_text())["results"][0]
+    assert ref["backend"] == "reference" and c["backend"] == "c"
+    assert ref["rewards"] == c["rewards"] and len(ref["rewards"]) == 6
+
+
+def test_evaluate_default_cap_is_the_papers(example_model_path, tmp_path):
+    import json
+
+    out = tmp_path / "e.json"
+    r = run_cli("evaluate", example_model_path, "--episodes", "1", "--json", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(out.read_text())["results"][0]["max_steps"] == 2000
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["train", "--env", "CartPole-v1", "--config", "snn4"], "--config 'snn4'"),
+    (["train", "--env", "Pong-v5"], "unknown task 'Pong-v5'"),
+    (["train", "--env", "CartPole-v1", "--config", "mlp-fp32", "--T", "2"], "no time steps"),
+    (["evaluate", "missing.pt"], "no such file"),
+])
+def test_train_and_evaluate_bad_arguments(tmp_path, args, needle):
+    out = tmp_path / "out"
+    args = [a if a != "missing.pt" else str(tmp_path / "missing.pt") for a in args]
+    if args[0] == "train":
+        args += ["--out", str(out / "m.pt")]
+    _assert_user_error(run_cli(*args), out, needle)
