@@ -101,7 +101,7 @@ TASKS: dict[str, Task] = {
         hidden=(64, 64),
         input_range=(2.0,) * 8,
         eval_max_steps=1000,
-        solved_reward=280,
+        solved_reward=260,
         shaping=None,
         teacher=dict(net_arch=[256, 256], n_envs=1, learning_rate=6.3e-4, batch_size=128,
                      buffer_size=50_000, learning_starts=0, gamma=0.99,

@@ -212,7 +212,9 @@ def _mlp(n_in: int, arch: list[int], n_out: int) -> nn.Sequential:
 
 def _teacher_key(task: Task, seed: int, timesteps: int, budget: "Budget") -> dict:
     return {"task": task.env_id, "seed": seed, "timesteps": timesteps,
-            "net_arch": list(task.teacher["net_arch"]), "budget": dataclasses.asdict(budget)}
+            "net_arch": list(task.teacher["net_arch"]),
+            # what of the budget the teacher depends on
+            "teacher_validation": budget.teacher_validation, "max_steps": budget.max_steps}
 
 
 def load_teacher(path: str, task: Task, seed: int, timesteps: int, budget: "Budget") -> tuple[_Teacher, dict]:
@@ -303,7 +305,7 @@ def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log,
     if best["state"] is not None:
         dqn.q_net.load_state_dict(best["state"])
     env.close()
-    mean, std = _validate(teacher.act, task, seed, budget.validation)
+    mean, std = _validate(teacher.act, task, seed, 2 * budget.teacher_validation)
     log(f"teacher: DQN {net_arch} after {dqn.num_timesteps} steps (best at {best['step']}): "
         f"validation reward {mean:.1f} +- {std:.1f}")
     return teacher, {"name": "teacher", "description": f"SB3 DQN float MLP {net_arch}",
@@ -443,11 +445,11 @@ class Budget:
     meant to be good."""
 
     student_rounds: int = 8
-    snn_rounds: int = 6
+    snn_rounds: int = 10
     hdc_rounds: int = HDC_ROUNDS
     first_collect: int = 32  # teacher episodes that seed the DAgger data set
     collect: int = 16  # student episodes added per round
-    validation: int = 32  # validation episodes per round
+    validation: int = 64  # validation episodes per round (model selection needs many: LunarLander)
     teacher_validation: int = 16
     test_episodes: int = 100
     max_steps: int | None = None  # episode cap for training and test, if not the task's
