@@ -27,7 +27,7 @@ from __future__ import annotations
 import os
 import pickle
 import tempfile
-import zipfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -88,14 +88,18 @@ def read(path: str | os.PathLike) -> dict:
     if p.stat().st_size == 0:
         raise HypersnnError(f"{path}: file is empty, not a checkpoint")
     try:
-        obj = torch.load(p, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns about odd pickle protocols in garbage
+            warnings.simplefilter("ignore")
+            obj = torch.load(p, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:
         raise HypersnnError(f"{path}: refused: the file holds Python objects other than tensors "
                             "and plain data (it was not written by hypersnn-codegen, and loading "
                             "it would run code)") from None
-    except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise HypersnnError(f"{path}: not a readable checkpoint ({first})") from None
+    except Exception as e:  # noqa: BLE001 - garbage bytes make the unpickler fail in any way
+        # (EOFError, BadZipFile, IndexError, KeyError, ...); all mean the same to the user
+        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise HypersnnError(f"{path}: not a readable checkpoint ({type(e).__name__}"
+                            f"{': ' + first[:120] if first else ''})") from None
     validate(obj, str(path))
     return obj
 

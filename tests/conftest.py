@@ -13,7 +13,7 @@ from hypersnn_codegen.layers import (HammingClassifier, InputQuantizer,  # noqa:
 from hypersnn_codegen.reference import IntegerModel  # noqa: E402
 
 
-def random_float_model(rng: np.random.Generator, n_in=None, widths=None, n_classes=None) -> "FloatModel":
+def random_float_model(rng: np.random.Generator, n_in=None, widths=None, n_classes=None):
     """A random FP32 MLP (ReLU hidden layers, linear output) like the mlp-fp32 baseline."""
     from hypersnn_codegen.layers import FloatLinear
     from hypersnn_codegen.reference import FloatModel

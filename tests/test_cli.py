@@ -38,9 +38,27 @@ def test_missing_file(tmp_path):
     _assert_user_error(run_cli("export", tmp_path / "nope.pt", "--out", out), out, "no such file")
 
 
-def test_not_a_checkpoint(tmp_path):
+def test_random_bytes_are_refused_cleanly(tmp_path):
+    """Garbage makes the unpickler fail in many ways (EOFError, IndexError, KeyError, ...):
+    every one must be the same clean user error."""
+    import numpy as np
+
+    from hypersnn_codegen.checkpoint import read
+    from hypersnn_codegen.errors import HypersnnError
+
     bad = tmp_path / "random.pt"
-    bad.write_bytes(os.urandom(4096))
+    for seed in range(300):
+        rng = np.random.default_rng(seed)
+        bad.write_bytes(rng.bytes(int(rng.integers(1, 5000))))
+        with pytest.raises(HypersnnError, match="random.pt"):
+            read(bad)
+
+
+def test_not_a_checkpoint(tmp_path):
+    import numpy as np
+
+    bad = tmp_path / "random.pt"
+    bad.write_bytes(np.random.default_rng(17).bytes(4096))  # one that once escaped as IndexError
     out = tmp_path / "out"
     _assert_user_error(run_cli("export", bad, "--out", out), out, "random.pt")
     empty = tmp_path / "empty.pt"
