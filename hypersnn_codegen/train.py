@@ -274,8 +274,10 @@ def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log,
     net_arch = cfg.pop("net_arch")
     wrapper = (lambda e: _ShapedReward(e, task.shaping)) if task.shaping else None
     env = make_vec_env(task.env_id, n_envs=n_envs, seed=TRAIN_SEED_BASE + 1000 * seed, wrapper_class=wrapper)
-    dqn = DQN("MlpPolicy", env, policy_kwargs=dict(net_arch=net_arch), seed=seed, device="cpu",
-              verbose=0, **cfg)
+    # foreach Adam: bit-for-bit the same updates as the default per-tensor loop on CPU
+    # (checked), about 15% faster where a gradient step follows every environment step
+    dqn = DQN("MlpPolicy", env, policy_kwargs=dict(net_arch=net_arch, optimizer_kwargs=dict(foreach=True)),
+              seed=seed, device="cpu", verbose=0, **cfg)
     teacher = _Teacher(dqn.q_net.q_net)
     best = {"reward": -np.inf, "state": None, "step": 0}
     every = task.check_every

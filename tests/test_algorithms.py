@@ -142,3 +142,39 @@ def test_whole_model_trace_hand_values():
     assert tr["distances"].tolist() == [2, 1]
     assert tr["action"] == 1 == model.act([1.0, -1.0])
     assert model.act_q([100, -100]) == 1
+
+
+def test_hdc_retraining_never_loses_to_the_majority_labels():
+    """refine_labels starts from Algorithm 3's labels and only keeps flips that lower the
+    weighted error of the real Hamming decision (ties to the lowest class)."""
+    from hypersnn_codegen.convert import hdc_labels, refine_labels
+    from hypersnn_codegen.layers import hamming_classify, pack_bits
+
+    def error(labels, q, y, w):
+        _, pred = hamming_classify(pack_bits(q), pack_bits(labels))
+        return float(w[pred != y].sum())
+
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        q = rng.integers(0, 2, (400, 12)).astype(np.uint8)
+        y = (q[:, :4].sum(axis=1) + rng.integers(0, 2, 400)) % 3  # a rule majority labels miss
+        w = rng.uniform(0.5, 2.0, 400)
+        start = hdc_labels(q, y, 3)
+        refined = refine_labels(q, y, w, start)
+        assert refined.dtype == np.uint8 and refined.shape == start.shape
+        assert error(refined, q, y, w) <= error(start, q, y, w)
+        assert np.array_equal(refined, refine_labels(q, y, w, start))  # deterministic
+
+
+def test_hdc_retraining_fixes_a_bad_label_by_hand():
+    from hypersnn_codegen.convert import refine_labels
+
+    # class 0 fires position 0, class 1 fires position 1; the given labels are swapped for
+    # class 1 only, so every class-1 state is misclassified until bits flip
+    q = np.array([[1, 0]] * 5 + [[0, 1]] * 5, dtype=np.uint8)
+    y = np.array([0] * 5 + [1] * 5)
+    labels = np.array([[1, 0], [1, 0]], dtype=np.uint8)
+    refined = refine_labels(q, y, np.ones(10), labels)
+    from hypersnn_codegen.layers import hamming_classify, pack_bits
+    _, pred = hamming_classify(pack_bits(q), pack_bits(refined))
+    assert (pred == y).all()
