@@ -91,7 +91,11 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tasks", default=",".join(TASK_DIRS), help="comma-separated task ids")
     p.add_argument("--skip-train", action="store_true", help="evaluate and verify the existing models")
+    p.add_argument("--docs-only", action="store_true", help="only rewrite the tables from the stored results")
     a = p.parse_args()
+    if a.docs_only:
+        write_docs(collect())
+        return 0
     tasks = a.tasks.split(",")
     (RESULTS / "models").mkdir(parents=True, exist_ok=True)
     for task, config, T, paper in MODELS:
@@ -166,17 +170,22 @@ def write_docs(results: dict) -> None:
              "sees (it draws from seeds >= 10^9), at the paper's step caps: CartPole 2000, Acrobot 500,",
              "MountainCar 200, LunarLander 1000. Each row names the command that produced its cell;",
              "`verify` compares the exported C with the Python reference over the same 100 episodes,",
-             "1,000,000 random and ~20,000 edge-value inputs.", ""]
+             "1,000,000 random and ~20,000 edge-value inputs. \"vs our FP32 MLP\" is",
+             "(ours - MLP) / |MLP| for the same task: positive means more reward than the baseline.", ""]
     for task in TASK_DIRS:
         rows = [(p, e) for p, e in results.items() if e["task"] == task]
         if not rows:
             continue
-        lines += [f"## {task}", "", "| configuration | T | paper | ours (mean ± std, 100 episodes) | C vs reference mismatches | model | command |",
-                  "|---|---|---|---|---|---|---|"]
+        mlp = next((e["reward_mean"] for _, e in rows if e["config"] == "mlp-fp32"), None)
+        lines += [f"## {task}", "", "| configuration | T | paper | ours (mean ± std, 100 episodes) | vs our FP32 MLP | "
+                  "C vs reference mismatches | model | command |",
+                  "|---|---|---|---|---|---|---|---|"]
         for p, e in rows:
             paper = "—" if e["paper_reward"] is None else f"{e['paper_reward']:g}"
             star = " **(headline)**" if e["headline"] else ""
-            lines.append(f"| {CONFIG_LABELS[e['config']]}{star} | {e['T']} | {paper} | {_reward(e)} | "
+            rel = "—" if mlp is None or e["config"] == "mlp-fp32" else \
+                f"{100 * (e['reward_mean'] - mlp) / abs(mlp):+.1f}%"
+            lines.append(f"| {CONFIG_LABELS[e['config']]}{star} | {e['T']} | {paper} | {_reward(e)} | {rel} | "
                          f"{_mismatches(e)} | `{p}` | `{e['commands']['evaluate'].split(' --json')[0]}` |")
         lines += ["", "Trained by:", ""]
         lines += [f"    {e['commands']['train']}" for _, e in rows]
@@ -189,7 +198,9 @@ def write_docs(results: dict) -> None:
              "teacher of the task (trained once, by the first configuration, and reused by the",
              "others); `own stages` is everything after it (distillation, SNN, HDC, the final",
              "100-episode test); `from scratch` = teacher + own stages, what `train` takes without",
-             f"`--teacher`. Machine: {machine}.", "",
+             f"`--teacher`. Machine: {machine}. The runs behind this table went two at a time, one",
+             "per core (LunarLander beside the other three tasks), so these are upper bounds;",
+             "`benchmarks/bench_train.py` times the headline configurations one at a time.", "",
              "| task | configuration | T | teacher (s) | teacher env steps | own stages (s) | from scratch (s) |",
              "|---|---|---|---|---|---|---|"]
     for p, e in results.items():
