@@ -51,7 +51,12 @@ from .tasks import Task, get_task
 HDC_ROUNDS = 10
 HDC_EPOCHS = 2  # epochs per round; the vote is noisy, so short rounds and keep the best
 HDC_LR = 1e-2
-HDC_BETA = 1.0  # logit scale of the soft vote
+HDC_BETA = 1.0  # logit scale of the soft Hamming decision
+# Fine-tuning targets tried in turn from the same SNN (the second only if the first did
+# not reach the task's solved reward), the better on validation kept: "rates" (each
+# neuron assigned to the class it fires most for) or "labels" (the refined, pruned class
+# hypervectors themselves). Neither wins on every task and seed (docs/training.md).
+HDC_TARGETS = ("rates", "labels")
 
 # ----------------------------------------------------------------------------- torch parts
 
@@ -517,7 +522,8 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         net.input_gain.copy_(torch.as_tensor(1.0 / np.maximum(spread, 1e-6), dtype=torch.float32))
         rounds = {"student": budget.student_rounds, "snn": 0 if floating else budget.snn_rounds,
                   "hdc": budget.hdc_rounds if use_hdc else 0}
-        bar = _progress(sum(rounds.values()), "student", progress)
+        total = rounds["student"] + rounds["snn"] + len(HDC_TARGETS) * rounds["hdc"]
+        bar = _progress(total, "student", progress)
 
         def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
             best = (-np.inf, None, None)
@@ -558,13 +564,13 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
             log(f"snn: {bits}-bit integer SNN: validation reward {mean:.1f} +- {std:.1f}")
 
         if use_hdc:
-            hdc = _train_hdc(net, task, scale, T, bits, n_act, data, teacher, run_stage)
-            mean, std = hdc["reward_mean"], hdc["reward_std"]
-            hdc = hdc["labels"]
+            result = _train_hdc(net, task, scale, T, bits, n_act, data, teacher, run_stage)
+            mean, std, hdc = result["reward_mean"], result["reward_std"], result["labels"]
             stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, {int(hdc[1].sum())} of "
-                           f"{hdc[1].size} positions kept", "reward_mean": mean, "reward_std": std})
-            log(f"hdc: SNN + HDC ({int(hdc[1].sum())}/{hdc[1].size} positions kept): validation reward "
-                f"{mean:.1f} +- {std:.1f}")
+                           f"{hdc[1].size} positions kept, fine-tuned towards the {result['target']} target",
+                           "reward_mean": mean, "reward_std": std})
+            log(f"hdc: SNN + HDC ({int(hdc[1].sum())}/{hdc[1].size} positions kept, {result['target']} "
+                f"target): validation reward {mean:.1f} +- {std:.1f}")
         bar.close()
 
         final = build_model(_checkpoint_dict(net, task, scale, T, bits, hdc, config, {}))
@@ -607,29 +613,47 @@ def _train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int,
         if not mask.any():  # degenerate: keep one position so the model stays valid
             mask[0] = 1
         state["hdc"] = (labels, mask)
-        # Fine-tuning target: every position votes for the class it fires most for
-        # (majority labels alone would leave undecided positions without gradient).
-        rates = np.stack([queries[classes == c].mean(axis=0) if np.any(classes == c)
-                          else np.zeros(queries.shape[1]) for c in range(n_act)])
-        code = (rates == rates.max(axis=0, keepdims=True)).astype(np.uint8)
         width = task.hidden[-1]
-        state["neuron_code"] = torch.as_tensor(
-            code.reshape(n_act, T, width).mean(axis=1) > 0.5, dtype=torch.float32)
+        if state["kind"] == "labels":
+            # the labels and mask the model will use: position (t, j) is neuron j's spike
+            # at step t, so neuron j's weight towards class c is its kept label bits summed
+            # over t (the straight-through activation a_j stands for each step's spike)
+            kept = (labels * mask[None, :]).astype(np.float32).reshape(n_act, T, width)
+            code, bias = kept.sum(axis=1), kept.sum(axis=(1, 2))
+        else:
+            # every neuron assigned to the class it fires most for: also gives gradient to
+            # neurons whose positions are pruned now, so they can become useful
+            rates = np.stack([queries[classes == c].mean(axis=0) if np.any(classes == c)
+                              else np.zeros(queries.shape[1]) for c in range(n_act)])
+            top = (rates == rates.max(axis=0, keepdims=True)).astype(np.uint8)
+            code = (top.reshape(n_act, T, width).mean(axis=1) > 0.5).astype(np.float32)
+            bias = code.sum(axis=1)
+        state["target"] = (torch.as_tensor(code), torch.as_tensor(bias))
         return state["hdc"]
-
-    make_labels()
 
     def hdc_loss(obs, target, weight):
         # The HDC decision itself, made differentiable: the logit of class c is minus the
         # Hamming distance between the (straight-through) CQ activations a and the class
-        # code L_c, up to the class-independent |a|: 2 a.L_c - |L_c|.
+        # hypervector L_c, up to the class-independent |a|: 2 a.L_c - |L_c|.
         a = _CQ.apply(net.hidden_drive(obs)[-1], T)
-        code = state["neuron_code"]
-        logits = 2 * a @ code.T - code.sum(dim=1)
+        code, bias = state["target"]
+        logits = 2 * a @ code.T - bias
         return (nn.functional.cross_entropy(HDC_BETA * logits, target, reduction="none") * weight).mean()
 
-    mean, std, labels = run_stage(
-        "hdc", hdc_loss, net.hidden.parameters,
-        lambda: _integer_model(net, task, scale, T, bits, state["hdc"]).act_batch,
-        HDC_EPOCHS, HDC_LR, after_round=make_labels)
-    return {"labels": labels, "reward_mean": mean, "reward_std": std}
+    start = copy.deepcopy(net.state_dict())
+    best = None
+    for target in HDC_TARGETS:
+        net.load_state_dict(start)
+        state["kind"] = target
+        make_labels()
+        mean, std, labels = run_stage(
+            "hdc", hdc_loss, net.hidden.parameters,
+            lambda: _integer_model(net, task, scale, T, bits, state["hdc"]).act_batch,
+            HDC_EPOCHS, HDC_LR, after_round=make_labels)
+        if best is None or mean > best[0]:
+            best = (mean, std, labels, copy.deepcopy(net.state_dict()), target)
+        if best[0] >= task.solved_reward:
+            break  # the other target cannot do better
+    mean, std, labels, weights, target = best
+    net.load_state_dict(weights)
+    return {"labels": labels, "reward_mean": mean, "reward_std": std, "target": target}
