@@ -62,6 +62,10 @@ def model_file(task: str, config: str, T: int) -> str:
     return f"examples/{TASK_DIRS[task]}/{config}{f'-T{T}' if multi_t else ''}.pt"
 
 
+def result_file(task: str, path: str) -> Path:
+    return RESULTS / "models" / f"{TASK_DIRS[task]}-{Path(path).stem}.json"
+
+
 def commands(task: str, config: str, T: int) -> dict[str, list[str]]:
     path = model_file(task, config, T)
     tag = Path(path).stem
@@ -104,7 +108,7 @@ def main() -> int:
         cmds = commands(task, config, T)
         path = model_file(task, config, T)
         (OUT / TASK_DIRS[task]).mkdir(parents=True, exist_ok=True)
-        store = RESULTS / "models" / f"{TASK_DIRS[task]}-{Path(path).stem}.json"
+        store = result_file(task, path)
         entry = json.loads(store.read_text()) if store.exists() else {}
         if not a.skip_train:
             entry["train_wall_s"] = round(run(cmds["train"]), 1)
@@ -139,7 +143,7 @@ def collect() -> dict:
     results = {}
     for task, config, T, _ in MODELS:
         path = model_file(task, config, T)
-        store = RESULTS / "models" / f"{TASK_DIRS[task]}-{Path(path).stem}.json"
+        store = result_file(task, path)
         if store.exists():
             results[path] = json.loads(store.read_text())
     (RESULTS / "results.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")

@@ -244,13 +244,20 @@ def load(path: str | os.PathLike, precision: str = "model") -> IntegerModel | Fl
 def save(ck: dict, path: str | os.PathLike) -> None:
     """Validate, then write atomically: a crash or error never leaves half a file."""
     validate(ck, str(path))
+    atomic_torch_save(ck, path, check=read)  # what we write must load with weights_only=True
+
+
+def atomic_torch_save(obj, path: str | os.PathLike, check=None) -> None:
+    """torch.save into a temporary file beside `path`, optionally check(temp path), then
+    rename into place; on any error the temporary file is removed and `path` untouched."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            torch.save(ck, fh)
-        read(tmp)  # what we write must load with weights_only=True and validate
+            torch.save(obj, fh)
+        if check is not None:
+            check(tmp)
         os.replace(tmp, p)
     except BaseException:
         if os.path.exists(tmp):

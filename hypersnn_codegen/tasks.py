@@ -37,6 +37,13 @@ def _mountaincar_shaping(obs: np.ndarray, reward: float) -> float:
     return float(reward + 10.0 * abs(obs[1]))
 
 
+# rl-baselines3-zoo's DQN settings for Acrobot-v1 and LunarLander (the same recipe)
+_ZOO_DQN = dict(net_arch=[256, 256], n_envs=1, learning_rate=6.3e-4, batch_size=128,
+                buffer_size=50_000, learning_starts=0, gamma=0.99,
+                target_update_interval=250, train_freq=4, gradient_steps=-1,
+                exploration_fraction=0.12, exploration_final_eps=0.1)
+
+
 @dataclass(frozen=True)
 class Task:
     env_id: str
@@ -73,10 +80,7 @@ TASKS: dict[str, Task] = {
         eval_max_steps=500,
         solved_reward=-75,
         shaping=None,
-        teacher=dict(net_arch=[256, 256], n_envs=1, learning_rate=6.3e-4, batch_size=128,
-                     buffer_size=50_000, learning_starts=0, gamma=0.99,
-                     target_update_interval=250, train_freq=4, gradient_steps=-1,
-                     exploration_fraction=0.12, exploration_final_eps=0.1),
+        teacher=_ZOO_DQN,
         timesteps=100_000,
         check_every=5000,
     ),
@@ -103,10 +107,7 @@ TASKS: dict[str, Task] = {
         eval_max_steps=1000,
         solved_reward=260,
         shaping=None,
-        teacher=dict(net_arch=[256, 256], n_envs=1, learning_rate=6.3e-4, batch_size=128,
-                     buffer_size=50_000, learning_starts=0, gamma=0.99,
-                     target_update_interval=250, train_freq=4, gradient_steps=-1,
-                     exploration_fraction=0.12, exploration_final_eps=0.1),
+        teacher=_ZOO_DQN,
         timesteps=250_000,
         check_every=10_000,
     ),

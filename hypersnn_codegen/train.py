@@ -245,20 +245,10 @@ def load_teacher(path: str, task: Task, seed: int, timesteps: int, budget: "Budg
 
 def save_teacher(path: str, teacher: _Teacher, stage: dict, task: Task, seed: int, timesteps: int,
                  budget: "Budget") -> None:
-    import os
-    import tempfile
+    from .checkpoint import atomic_torch_save
 
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    os.close(fd)
-    try:
-        torch.save({"format": TEACHER_FORMAT, "key": _teacher_key(task, seed, timesteps, budget),
-                    "state_dict": teacher.q_net.state_dict(), "stage": stage}, tmp)
-        os.replace(tmp, p)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_torch_save({"format": TEACHER_FORMAT, "key": _teacher_key(task, seed, timesteps, budget),
+                       "state_dict": teacher.q_net.state_dict(), "stage": stage}, path)
 
 
 def _validate(policy, task: Task, seed: int, episodes: int) -> tuple[float, float]:

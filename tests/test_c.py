@@ -18,15 +18,21 @@ from conftest import random_float_model, random_integer_model
 STRICT = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 
 
+def _edge_and_random(model, name, rng) -> Comparison:
+    """Compile `model` and compare it with the reference on edge values and random inputs."""
+    compiled = CompiledModel(model, name)
+    cmp = Comparison()
+    compare(model, compiled, edge_observations(model, rng, combos=2000), cmp)
+    compare(model, compiled, random_observations(model, rng, 20000), cmp)
+    return cmp
+
+
 @pytest.mark.parametrize("seed", range(12))
 def test_random_models_c_equals_reference(seed, gcc):
     rng = np.random.default_rng(seed)
     model = random_integer_model(rng, input_bits=int(rng.choice([4, 8, 16])),
                                  weight_bits=int(rng.choice([4, 8])))
-    compiled = CompiledModel(model, f"rand{seed}")
-    cmp = Comparison()
-    compare(model, compiled, edge_observations(model, rng, combos=2000), cmp)
-    compare(model, compiled, random_observations(model, rng, 20000), cmp)
+    cmp = _edge_and_random(model, f"rand{seed}", rng)
     assert cmp.samples > 20000
     assert cmp.mismatches == 0, cmp.fields
 
@@ -36,10 +42,7 @@ def test_random_32_bit_models_c_equals_reference(seed, gcc):
     rng = np.random.default_rng(100 + seed)
     model = random_integer_model(rng, input_bits=32, weight_bits=32)
     assert any(layer.acc_ctype == "int64_t" for layer in model.hidden)
-    compiled = CompiledModel(model, f"wide{seed}")
-    cmp = Comparison()
-    compare(model, compiled, edge_observations(model, rng, combos=2000), cmp)
-    compare(model, compiled, random_observations(model, rng, 20000), cmp)
+    cmp = _edge_and_random(model, f"wide{seed}", rng)
     assert cmp.mismatches == 0, cmp.fields
 
 
@@ -49,10 +52,7 @@ def test_random_float_models_c_equals_reference(seed, gcc):
     NaN, infinities and denormals included."""
     rng = np.random.default_rng(200 + seed)
     model = random_float_model(rng)
-    compiled = CompiledModel(model, f"flt{seed}")
-    cmp = Comparison()
-    compare(model, compiled, edge_observations(model, rng, combos=2000), cmp)
-    compare(model, compiled, random_observations(model, rng, 20000), cmp)
+    cmp = _edge_and_random(model, f"flt{seed}", rng)
     assert cmp.samples > 20000
     assert cmp.mismatches == 0, cmp.fields
 
