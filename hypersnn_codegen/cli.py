@@ -1,4 +1,4 @@
-"""The `hypersnn-codegen` command: train -> export -> verify.
+"""The `hypersnn-codegen` command: train -> export -> verify -> evaluate -> report.
 
 Errors a user can cause (a bad file, a bad argument) print one line on stderr and exit 2;
 `verify` exits 1 when the C and the reference disagree anywhere.
@@ -94,6 +94,31 @@ def cmd_evaluate(a) -> int:
     return 0
 
 
+def _write_text(path: str, text: str) -> None:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, p)
+
+
+def cmd_report(a) -> int:
+    from .report import markdown, public, report
+
+    result = report(a.models, spike_rate=a.spike_rate, episodes=a.episodes, seed=a.seed,
+                    max_steps=a.max_steps, energy_table=a.energy_table)
+    if a.format == "json":
+        text = json.dumps(public(result), indent=2, sort_keys=True) + "\n"
+    else:
+        text = markdown(result, details=not a.summary)
+    if a.out:
+        _write_text(a.out, text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hypersnn-codegen",
                 description="Train HyperSNN control policies (integer spiking network + "
@@ -165,6 +190,30 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--name", default=None, help=argparse.SUPPRESS)
     v.add_argument("--quiet", action="store_true", help="no progress bar")
     v.set_defaults(func=cmd_verify)
+
+    r = sub.add_parser("report", help="operation counts, modelled energy and size per action",
+                       description="Count the operations one action of each MODEL costs, layer by layer "
+                                   "(FP32/INT32/INT8 additions and multiplications, XORs), from the same "
+                                   "layer objects the reference and the C generator use; model the energy "
+                                   "with an energy table; give parameter and C table bytes. Several models "
+                                   "give one comparison table per task, with energy as a percentage of the "
+                                   "task's mlp-fp32 model among them. Rules: docs/energy.md.")
+    r.add_argument("models", nargs="+", metavar="MODEL", help="checkpoints (.pt)")
+    r.add_argument("--format", choices=("md", "json"), default="md", help="markdown tables (default) or JSON")
+    r.add_argument("--spike-rate", choices=("worst", "measured"), default="worst",
+                   help="worst: every neuron fires at every step (the paper's count, default); measured: "
+                        "the activity observed over --episodes reference episodes, beside the worst case")
+    r.add_argument("--episodes", type=_positive, default=100,
+                   help="episodes for --spike-rate measured (default 100)")
+    r.add_argument("--seed", type=_positive, default=0, help="seed of the first measured episode (default 0)")
+    r.add_argument("--max-steps", type=_positive, default=None,
+                   help="episode step cap for measuring (default: the paper's cap for the task)")
+    r.add_argument("--energy-table", default=None, metavar="FILE",
+                   help="JSON energy table (pJ per operation kind, with its source) instead of the "
+                        "built-in 45 nm table; layout in docs/energy.md")
+    r.add_argument("--summary", action="store_true", help="markdown: only the comparison and size tables")
+    r.add_argument("--out", default=None, metavar="FILE", help="write to FILE instead of stdout")
+    r.set_defaults(func=cmd_report)
     return p
 
 

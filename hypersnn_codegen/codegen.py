@@ -137,7 +137,8 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
                          "embedding (Algorithm 1): I = W xq + b, integrate-and-fire against theta"),
             wtype=layer.weight_ctype, acc=acc, acc_max=acc_max, bound_suffix=suffix,
             current_bound=layer.current_bound(), membrane_bound=layer.membrane_bound(),
-            weight=c_rows(layer.weight), bias=c_list([c_int(v) for v in layer.bias]),
+            weight=c_rows(layer.weight), itype=layer.initial_ctype,
+            init=c_list([c_int(v) for v in layer.initial_current]),
             threshold=c_list([c_int(v) for v in layer.step_threshold]),
             input=previous, output=f"s{i}"))
         previous = f"s{i}"
@@ -148,8 +149,10 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
         views.append(dict(module=env.get_template(HammingClassifier.template).module,
                           prefix=f"{name}_hdc", kept=out.kept_bits, dimension=out.dimension,
                           words=out.words, n_classes=out.n_classes, input=previous,
+                          complementary=out.complementary,
                           positions=c_list([str(int(p)) for p in out.positions]),
-                          labels=c_rows(out.packed_labels, fmt=lambda v: f"UINT32_C(0x{int(v):08X})")))
+                          labels=c_rows(out.packed_labels[:out.xor_labels],
+                                        fmt=lambda v: f"UINT32_C(0x{int(v):08X})")))
     elif isinstance(out, IntegerReadout):
         acc = out.acc_ctype
         acc_max, suffix = _ACC_MAX[acc]
@@ -157,7 +160,8 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
                           prefix=f"{name}_out", n_in=out.n_in, n_classes=out.n_classes, T=out.T,
                           wtype=out.weight_ctype, acc=acc, acc_max=acc_max, bound_suffix=suffix,
                           current_bound=out.current_bound(), weight=c_rows(out.weight),
-                          bias=c_list([c_int(v) for v in out.bias]), input=previous))
+                          itype=out.initial_ctype, init=c_list([c_int(v) for v in out.initial_current]),
+                          input=previous))
     else:  # pragma: no cover - the checkpoint validator admits no other output
         raise HypersnnError(f"unsupported output layer {type(out).__name__}")
     return input_view, views

@@ -31,6 +31,11 @@ def signed_ctype(max_abs: int) -> str:
     raise HypersnnError(f"value bound {max_abs} does not fit a 64-bit integer")
 
 
+def ctype_bytes(ctype: str) -> int:
+    return {"int8_t": 1, "uint8_t": 1, "int16_t": 2, "uint16_t": 2, "int32_t": 4, "uint32_t": 4,
+            "int64_t": 8, "float": 4}[ctype]
+
+
 def accumulator_ctype(bound: int, what: str) -> str:
     """int32_t where the proven bound allows it, int64_t otherwise, else refuse."""
     if bound <= INT32_MAX:
@@ -38,6 +43,42 @@ def accumulator_ctype(bound: int, what: str) -> str:
     if bound <= INT64_MAX:
         return "int64_t"
     raise HypersnnError(f"{what}: worst-case accumulator {bound} overflows 64 bits")
+
+
+# --------------------------------------------------------------------------- op counts
+#
+# The cost report counts, per inference, the arithmetic the C performs on a layer's data
+# (docs/energy.md has the rules and why): a multiplication whose product is added to an
+# accumulator counts once, as a multiplication (a MAC, as the paper counts it); every other
+# addition or subtraction counts as an addition; the HDC layer counts its bit XORs.
+# Comparisons (thresholds, argmax), popcount arithmetic, loads and loop control are not
+# counted. Integer operations are named by the layer's bit width (INT8 up to 8 bits,
+# INT32 above), as in the paper.
+#
+# Each layer kind has `op_counts(activity)` (the formula, from its own shapes; `activity`
+# holds the data-dependent numbers: spikes entering the layer and membrane resets, per
+# inference) and `forward(..., tally=...)`, which adds up the same operations while the
+# reference executes on real data. A test holds the two equal.
+
+OP_KINDS = ("fp32_mult", "fp32_add", "int32_mult", "int32_add", "int8_mult", "int8_add", "xor")
+
+
+def int_op_prefix(bits: int) -> str:
+    return "int8" if bits <= 8 else "int32"
+
+
+def op_counts_of(**counts) -> dict[str, float]:
+    out = dict.fromkeys(OP_KINDS, 0)
+    for k, v in counts.items():
+        if k not in out:
+            raise KeyError(k)
+        out[k] += v
+    return out
+
+
+def _tally(tally, kind: str, n) -> None:
+    if tally is not None:
+        tally[kind] = tally.get(kind, 0) + int(n)
 
 
 # --------------------------------------------------------------------------- input
@@ -85,8 +126,25 @@ class InputQuantizer:
     def ctype(self) -> str:
         return signed_ctype(self.qmax)
 
-    def forward(self, obs: np.ndarray) -> np.ndarray:
-        return quantize_input(obs, self.scale, self.qmax)
+    def forward(self, obs: np.ndarray, tally: dict | None = None) -> np.ndarray:
+        q = quantize_input(obs, self.scale, self.qmax)
+        _tally(tally, "fp32_mult", q.size)  # x * scale, once per input
+        return q
+
+    # cost model: no data-dependent activity
+    def worst_activity(self) -> dict:
+        return {}
+
+    def op_counts(self, activity: dict | None = None) -> dict[str, float]:
+        return op_counts_of(fp32_mult=self.n_inputs)
+
+    @property
+    def param_bytes(self) -> int:
+        return 0  # not a learned parameter (the paper's Table 1 does not count it)
+
+    @property
+    def table_bytes(self) -> int:
+        return 4 * self.n_inputs  # the float scale table
 
 
 # --------------------------------------------------------------------------- spiking
@@ -98,7 +156,8 @@ def _exact_matmul(x: np.ndarray, w: np.ndarray, bound: int) -> np.ndarray:
         return (x.astype(np.float64) @ w.T.astype(np.float64)).astype(np.int64)
     return x.astype(np.int64) @ w.T
 
-def integrate_and_fire(drive: np.ndarray, threshold: np.ndarray, T: int) -> np.ndarray:
+def integrate_and_fire(drive: np.ndarray, threshold: np.ndarray, T: int,
+                       tally: dict | None = None, add_kind: str = "int32_add") -> np.ndarray:
     """T steps of an integrate-and-fire neuron fed a constant integer drive.
 
     Membrane starts at 0; each step u += drive; if u >= threshold the neuron spikes and
@@ -110,9 +169,11 @@ def integrate_and_fire(drive: np.ndarray, threshold: np.ndarray, T: int) -> np.n
     spikes = np.empty(drive.shape[:-1] + (T, drive.shape[-1]), dtype=np.uint8)
     for t in range(T):
         u += drive
+        _tally(tally, add_kind, drive.size)
         fired = u >= threshold
         if t + 1 < T:  # the last reset is never read
             u -= fired * threshold
+            _tally(tally, add_kind, np.count_nonzero(fired))
         spikes[..., t, :] = fired
     return spikes
 
@@ -163,11 +224,64 @@ class SpikingLinear:
         counts = x.astype(np.int64).sum(axis=-2)
         return _exact_matmul(counts, self.weight, self.current_bound()) + self.T * self.bias
 
-    def forward(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @property
+    def initial_current(self) -> np.ndarray:
+        """What the accumulator starts from, a constant table in the C: b for the embedding
+        layer, T * b for spike input (so no multiplication is left at run time)."""
+        return self.bias * (self.T if self.input_kind == "spikes" else 1)
+
+    @property
+    def initial_ctype(self) -> str:
+        return signed_ctype(int(np.max(np.abs(self.initial_current), initial=0)))
+
+    @property
+    def op_prefix(self) -> str:
+        return int_op_prefix(self.weight_bits)
+
+    def forward(self, x: np.ndarray, tally: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cur = self.current(x)
-        spikes = integrate_and_fire(cur, self.step_threshold, self.T)
+        n = cur.shape[0]
+        if self.input_kind == "integer":
+            # cur = b; cur += w * x: one MAC per weight
+            _tally(tally, f"{self.op_prefix}_mult", n * self.n_in * self.n_out)
+        else:
+            # cur = T b; cur += w for every input spike (numpy sums by matmul, which gives the
+            # same integer): one addition per spike and fan-out
+            _tally(tally, f"{self.op_prefix}_add", np.count_nonzero(x) * self.n_out)
+        spikes = integrate_and_fire(cur, self.step_threshold, self.T, tally, f"{self.op_prefix}_add")
         counts = spikes.sum(axis=-2, dtype=np.int64)
         return cur, spikes, counts
+
+    # cost model
+    def worst_activity(self) -> dict:
+        """Every neuron fires at every step (the paper's conservative count)."""
+        return {"input_spikes": self.T * self.n_in if self.input_kind == "spikes" else 0,
+                "resets": (self.T - 1) * self.n_out}
+
+    def activity(self, x: np.ndarray, spikes: np.ndarray) -> dict:
+        """Mean activity per inference of a batch: input spikes and membrane resets that are
+        read (a reset at the last step is not performed)."""
+        return {"input_spikes": float(np.count_nonzero(x)) / x.shape[0] if self.input_kind == "spikes" else 0,
+                "resets": float(np.count_nonzero(spikes[:, :-1, :])) / spikes.shape[0]}
+
+    def op_counts(self, activity: dict) -> dict[str, float]:
+        k = self.op_prefix
+        integrate = self.T * self.n_out + activity["resets"]  # u += cur every step; u -= theta on a read spike
+        if self.input_kind == "integer":
+            return op_counts_of(**{f"{k}_mult": self.n_in * self.n_out, f"{k}_add": integrate})
+        return op_counts_of(**{f"{k}_add": activity["input_spikes"] * self.n_out + integrate})
+
+    @property
+    def param_bytes(self) -> int:
+        """Weights and biases at their bit width (Table 1 of the paper counts these)."""
+        return (self.n_in + 1) * self.n_out * ((self.weight_bits + 7) // 8)
+
+    @property
+    def table_bytes(self) -> int:
+        """The constant tables the C holds: weights, initial currents, thresholds."""
+        return (self.n_in * self.n_out * ctype_bytes(self.weight_ctype)
+                + self.n_out * ctype_bytes(self.initial_ctype)
+                + self.n_out * ctype_bytes(self.acc_ctype))
 
     # Worst cases, from the actual integers: what the generator writes into the header.
     def current_bound(self) -> int:
@@ -182,8 +296,7 @@ class SpikingLinear:
 
     @property
     def weight_ctype(self) -> str:
-        return signed_ctype(max(int(np.max(np.abs(self.weight), initial=0)),
-                                int(np.max(np.abs(self.bias), initial=0))))
+        return signed_ctype(int(np.max(np.abs(self.weight), initial=0)))
 
     @property
     def acc_ctype(self) -> str:
@@ -253,11 +366,47 @@ class HammingClassifier:
     def packed_labels(self) -> np.ndarray:
         return pack_bits(self.pruned_labels)
 
-    def forward(self, spikes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @property
+    def complementary(self) -> bool:
+        """Two classes whose pruned labels differ at every kept position: then
+        d_1 = kept - d_0, and one XOR per kept bit gives both distances."""
+        pl = self.pruned_labels
+        return self.n_classes == 2 and bool(np.all(pl[0] != pl[1]))
+
+    @property
+    def xor_labels(self) -> int:
+        """Class labels the query is XORed with: 1 if complementary, else every class."""
+        return 1 if self.complementary else self.n_classes
+
+    def forward(self, spikes: np.ndarray, tally: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         flat = spikes.reshape(spikes.shape[0], -1)
         query = pack_bits(flat[:, self.positions])
-        dist, action = hamming_classify(query, self.packed_labels)
+        labels = self.packed_labels
+        if self.complementary:
+            d0, _ = hamming_classify(query, labels[:1])
+            dist = np.concatenate([d0, self.kept_bits - d0], axis=1)
+            action = np.argmin(dist, axis=1).astype(np.int64)
+        else:
+            dist, action = hamming_classify(query, labels)
+        _tally(tally, "xor", query.shape[0] * self.kept_bits * self.xor_labels)
         return query, dist, action
+
+    # cost model
+    def worst_activity(self) -> dict:
+        return {}
+
+    def op_counts(self, activity: dict | None = None) -> dict[str, float]:
+        return op_counts_of(xor=self.kept_bits * self.xor_labels)
+
+    @property
+    def param_bytes(self) -> int:
+        """The pruned class hypervectors, each rounded up to whole bytes (as Table 1)."""
+        return self.n_classes * ((self.kept_bits + 7) // 8)
+
+    @property
+    def table_bytes(self) -> int:
+        """Positions (uint16) and the packed labels the C XORs with (uint32 words)."""
+        return 2 * self.kept_bits + 4 * self.words * self.xor_labels
 
 
 @dataclass(frozen=True, eq=False)
@@ -280,10 +429,39 @@ class IntegerReadout:
     def n_classes(self) -> int:
         return int(self.weight.shape[0])
 
-    def forward(self, spikes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @property
+    def initial_current(self) -> np.ndarray:
+        return self.T * self.bias  # a constant table in the C
+
+    @property
+    def initial_ctype(self) -> str:
+        return signed_ctype(int(np.max(np.abs(self.initial_current), initial=0)))
+
+    def forward(self, spikes: np.ndarray, tally: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
         counts = spikes.astype(np.int64).sum(axis=-2)
         acc = counts @ self.weight.T + self.T * self.bias
+        # a = T b; a += w for every input spike
+        _tally(tally, f"{int_op_prefix(self.weight_bits)}_add", np.count_nonzero(spikes) * self.n_classes)
         return acc, np.argmax(acc, axis=1).astype(np.int64)
+
+    # cost model
+    def worst_activity(self) -> dict:
+        return {"input_spikes": self.T * self.n_in}
+
+    def activity(self, spikes: np.ndarray) -> dict:
+        return {"input_spikes": float(np.count_nonzero(spikes)) / spikes.shape[0]}
+
+    def op_counts(self, activity: dict) -> dict[str, float]:
+        return op_counts_of(**{f"{int_op_prefix(self.weight_bits)}_add": activity["input_spikes"] * self.n_classes})
+
+    @property
+    def param_bytes(self) -> int:
+        return (self.n_in + 1) * self.n_classes * ((self.weight_bits + 7) // 8)
+
+    @property
+    def table_bytes(self) -> int:
+        return (self.n_in * self.n_classes * ctype_bytes(self.weight_ctype)
+                + self.n_classes * ctype_bytes(self.initial_ctype))
 
     def current_bound(self) -> int:
         w = np.abs(self.weight).astype(object)
@@ -292,8 +470,7 @@ class IntegerReadout:
 
     @property
     def weight_ctype(self) -> str:
-        return signed_ctype(max(int(np.max(np.abs(self.weight), initial=0)),
-                                int(np.max(np.abs(self.bias), initial=0))))
+        return signed_ctype(int(np.max(np.abs(self.weight), initial=0)))
 
     @property
     def acc_ctype(self) -> str:
@@ -307,8 +484,9 @@ class FloatLinear:
     """FP32 fully connected layer for the float baselines: y = act(W x + b).
 
     The sum is specified in order, in float32, without fused multiply-add:
-    acc = b; acc = acc + W[:, i] * x[i] for i = 0..n_in-1, so a C loop compiled without
-    contraction produces the same bits. Activation: "relu", "cq" (clamp-and-quantize
+    acc = W[:, 0] * x[0]; acc = acc + W[:, i] * x[i] for i = 1..n_in-1; acc = acc + b, so a
+    C loop compiled without contraction produces the same bits. (The bias last: the
+    products are MACs and the bias one addition, the paper's count.) Activation: "relu", "cq" (clamp-and-quantize
     floor(clamp(y, 0, 1) * T) / T) or "none" (the Q-value output).
     """
 
@@ -330,14 +508,18 @@ class FloatLinear:
 
     def pre_activation(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float32)
-        acc = np.broadcast_to(self.bias, x.shape[:-1] + (self.n_out,)).astype(np.float32)
         with np.errstate(invalid="ignore", over="ignore"):
-            for i in range(self.n_in):
+            acc = (self.weight[:, 0] * x[..., 0:1]).astype(np.float32)
+            for i in range(1, self.n_in):
                 acc = acc + self.weight[:, i] * x[..., i:i + 1]
-        return acc
+            acc = acc + self.bias
+        return acc.astype(np.float32)
 
-    def forward(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def forward(self, x: np.ndarray, tally: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
         z = self.pre_activation(x)
+        n = z.shape[0] if z.ndim > 1 else 1
+        _tally(tally, "fp32_mult", n * self.n_in * self.n_out)  # the products (MACs)
+        _tally(tally, "fp32_add", n * self.n_out)  # the bias
         if self.activation == "relu":
             # (z < 0) ? 0 : z, as the C writes it: NaN stays NaN, -0.0 stays -0.0
             y = np.where(z < 0, np.float32(0), z)
@@ -348,6 +530,21 @@ class FloatLinear:
         else:
             y = z
         return z, y.astype(np.float32)
+
+    # cost model
+    def worst_activity(self) -> dict:
+        return {}
+
+    def op_counts(self, activity: dict | None = None) -> dict[str, float]:
+        return op_counts_of(fp32_mult=self.n_in * self.n_out, fp32_add=self.n_out)
+
+    @property
+    def param_bytes(self) -> int:
+        return 4 * (self.n_in + 1) * self.n_out
+
+    @property
+    def table_bytes(self) -> int:
+        return self.param_bytes
 
 
 def float_argmax(q: np.ndarray) -> np.ndarray:

@@ -78,29 +78,43 @@ class IntegerModel:
         f.append(TraceField("action", (), "int32_t"))
         return f
 
-    def trace_q_batch(self, xq: np.ndarray) -> dict[str, np.ndarray]:
-        """Trace from already-quantized integer inputs [N, n_inputs]."""
+    def trace_q_batch(self, xq: np.ndarray, tally: list[dict] | None = None) -> dict[str, np.ndarray]:
+        """Trace from already-quantized integer inputs [N, n_inputs]. With `tally` (one dict
+        per entry of `layers`), each layer adds up the operations it performs."""
         xq = np.asarray(xq, dtype=np.int64)
         tr: dict[str, np.ndarray] = {"input_q": xq}
         x: np.ndarray = xq
         for i, layer in enumerate(self.hidden):
-            cur, spikes, counts = layer.forward(x)
+            cur, spikes, counts = layer.forward(x, None if tally is None else tally[1 + i])
             tr[f"layer{i}_current"] = cur
             tr[f"layer{i}_spikes"] = spikes.reshape(spikes.shape[0], -1)
             tr[f"layer{i}_counts"] = counts
             x = spikes
         if isinstance(self.output, HammingClassifier):
-            query, dist, action = self.output.forward(x)
+            query, dist, action = self.output.forward(x, None if tally is None else tally[-1])
             tr["query"] = query
             tr["distances"] = dist
         else:
-            acc, action = self.output.forward(x)
+            acc, action = self.output.forward(x, None if tally is None else tally[-1])
             tr["output_current"] = acc
         tr["action"] = action
         return tr
 
-    def trace_batch(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        return self.trace_q_batch(self.quantizer.forward(np.atleast_2d(obs)))
+    def trace_batch(self, obs: np.ndarray, tally: list[dict] | None = None) -> dict[str, np.ndarray]:
+        xq = self.quantizer.forward(np.atleast_2d(obs), None if tally is None else tally[0])
+        return self.trace_q_batch(xq, tally)
+
+    def activity(self, tr: dict[str, np.ndarray]) -> list[dict]:
+        """Per entry of `layers`: its mean activity per inference over a trace batch (the
+        spikes entering it and the resets it performs), for the cost report."""
+        out: list[dict] = [{}]
+        x = None
+        for i, layer in enumerate(self.hidden):
+            spikes = tr[f"layer{i}_spikes"].reshape(-1, layer.T, layer.n_out)
+            out.append(layer.activity(x if x is not None else tr["input_q"], spikes))
+            x = spikes
+        out.append(self.output.activity(x) if isinstance(self.output, IntegerReadout) else {})
+        return out
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         return self.trace_batch(obs)["action"]
@@ -147,15 +161,18 @@ class FloatModel:
         f.append(TraceField("action", (), "int32_t"))
         return f
 
-    def trace_batch(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+    def trace_batch(self, obs: np.ndarray, tally: list[dict] | None = None) -> dict[str, np.ndarray]:
         x = np.asarray(np.atleast_2d(obs), dtype=np.float32)
         tr: dict[str, np.ndarray] = {"input": x}
         for i, layer in enumerate(self.float_layers):
-            z, x = layer.forward(x)
+            z, x = layer.forward(x, None if tally is None else tally[i])
             tr[f"layer{i}_pre"] = z
             tr[f"layer{i}_out"] = x
         tr["action"] = float_argmax(x)
         return tr
+
+    def activity(self, tr: dict[str, np.ndarray]) -> list[dict]:
+        return [{} for _ in self.float_layers]  # no data-dependent cost
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         return self.trace_batch(obs)["action"]

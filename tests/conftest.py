@@ -60,6 +60,11 @@ def random_integer_model(rng: np.random.Generator, n_in=None, widths=None, n_cla
         labels = rng.integers(0, 2, (n_classes, D)).astype(np.uint8)
         labels[0, 0], labels[1, 0] = 0, 1  # at least one position differs
         mask = (labels.min(axis=0) != labels.max(axis=0)).astype(np.uint8)
+        u = rng.random()
+        if u < 0.3:  # pruned further, as training's position pruning does (position 0 stays)
+            mask[1:] &= rng.integers(0, 2, D - 1).astype(np.uint8)
+        elif u < 0.4:  # a kept position where every label agrees (never complementary)
+            mask[int(rng.integers(0, D))] = 1
         out = HammingClassifier(labels=labels, mask=mask)
     else:
         out = IntegerReadout(weight=rng.integers(-qw, qw + 1, (n_classes, fan_in)),
