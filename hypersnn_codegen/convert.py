@@ -167,3 +167,54 @@ def refine_labels(queries: np.ndarray, classes: np.ndarray, weight: np.ndarray, 
         if not improved:
             break
     return L.astype(np.uint8)
+
+
+def prune_positions(queries: np.ndarray, classes: np.ndarray, weight: np.ndarray, labels: np.ndarray,
+                    mask: np.ndarray) -> list[np.ndarray]:
+    """Backward elimination of kept HDC positions, beyond the positions where every label
+    agrees (which `hdc_mask` already drops): from the kept set, repeatedly drop the one
+    position whose removal raises the weighted error of the nearest-label decision least
+    (ties: the lowest position). Returns the masks with kept-1, kept-2, ..., 1 positions,
+    each a subset of the one before. Each dropped position is one XOR per class less per
+    action and, in the C, one query bit less; training picks a size by validation reward."""
+    q = np.asarray(queries, dtype=np.uint8)
+    L = np.asarray(labels, dtype=np.uint8)
+    classes = np.asarray(classes)
+    weight = np.asarray(weight, dtype=np.float64)
+    keep = [int(p) for p in np.flatnonzero(mask)]
+    diff = (q[:, None, keep] != L[None, :, keep]).astype(np.int32)  # [N, C, kept]
+    dist = diff.sum(axis=2)
+    alive = list(range(len(keep)))
+    masks = []
+    while len(alive) > 1:
+        best = None
+        for a in alive:
+            err = _hdc_errors(dist - diff[:, :, a], classes, weight)
+            if best is None or err < best[0]:
+                best = (err, a)
+        alive.remove(best[1])
+        dist = dist - diff[:, :, best[1]]
+        m = np.zeros_like(np.asarray(mask, dtype=np.uint8))
+        m[[keep[a] for a in alive]] = 1
+        masks.append(m)
+    return masks
+
+
+def single_positions(queries: np.ndarray, classes: np.ndarray, weight: np.ndarray, labels: np.ndarray,
+                     mask: np.ndarray) -> list[np.ndarray]:
+    """Every kept position alone, as masks, by increasing weighted error (ties: lowest
+    position). Backward elimination often ends on a poor single position when several
+    neurons each carry the whole decision (CartPole); training validates these in turn."""
+    q = np.asarray(queries, dtype=np.uint8)
+    L = np.asarray(labels, dtype=np.uint8)
+    scored = []
+    for p in (int(p) for p in np.flatnonzero(mask)):
+        dist = (q[:, None, p] != L[None, :, p]).astype(np.int32)
+        scored.append((_hdc_errors(dist, np.asarray(classes), np.asarray(weight, dtype=np.float64)), p))
+    out = []
+    for _, p in sorted(scored):
+        m = np.zeros_like(np.asarray(mask, dtype=np.uint8))
+        m[p] = 1
+        out.append(m)
+    return out
+

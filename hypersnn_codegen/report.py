@@ -18,7 +18,6 @@ The JSON layout (`--format json`) is documented in docs/energy.md and versioned 
 from __future__ import annotations
 
 import json
-import math
 from decimal import Decimal, InvalidOperation
 from fractions import Fraction
 from importlib import resources

@@ -40,7 +40,7 @@ from torch import nn
 from . import __version__
 from .checkpoint import FORMAT, FORMAT_VERSION, build_model
 from .convert import (convert_hidden, convert_readout, hdc_labels, hdc_mask, input_scale, layer_input,
-                      neuron_thresholds, refine_labels)
+                      neuron_thresholds, prune_positions, refine_labels, single_positions)
 from .errors import HypersnnError
 from .reference import IntegerModel
 from .rollout import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, run_episodes
@@ -57,6 +57,12 @@ HDC_BETA = 1.0  # logit scale of the soft Hamming decision
 # neuron assigned to the class it fires most for) or "labels" (the refined, pruned class
 # hypervectors themselves). Neither wins on every task and seed (docs/training.md).
 HDC_TARGETS = ("rates", "labels")
+# Position pruning (after fine-tuning): the fewest kept positions whose validation reward
+# stays within this fraction of |solved reward| of the unpruned model's (capped at the
+# solved reward). Sizes tried from the smallest up.
+PRUNE_TOLERANCE = 0.01
+PRUNE_SIZES = (1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 20, 24, 32, 48, 64, 96, 128)
+PRUNE_SINGLES = 8  # single positions validated (the best by training error), before size 2
 
 # ----------------------------------------------------------------------------- torch parts
 
@@ -554,13 +560,16 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
             log(f"snn: {bits}-bit integer SNN: validation reward {mean:.1f} +- {std:.1f}")
 
         if use_hdc:
-            result = _train_hdc(net, task, scale, T, bits, n_act, data, teacher, run_stage)
+            result = _train_hdc(net, task, scale, T, bits, n_act, data, teacher, run_stage,
+                                lambda policy: _validate(policy, task, seed, budget.validation))
             mean, std, hdc = result["reward_mean"], result["reward_std"], result["labels"]
-            stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, {int(hdc[1].sum())} of "
-                           f"{hdc[1].size} positions kept, fine-tuned towards the {result['target']} target",
+            kept, (unpruned, unpruned_mean) = int(hdc[1].sum()), result["unpruned"]
+            stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, fine-tuned towards the "
+                           f"{result['target']} target; {kept} of {hdc[1].size} positions kept (pruned from "
+                           f"{unpruned}, validation reward {unpruned_mean:.1f})",
                            "reward_mean": mean, "reward_std": std})
-            log(f"hdc: SNN + HDC ({int(hdc[1].sum())}/{hdc[1].size} positions kept, {result['target']} "
-                f"target): validation reward {mean:.1f} +- {std:.1f}")
+            log(f"hdc: SNN + HDC ({result['target']} target; {kept}/{hdc[1].size} positions kept, pruned from "
+                f"{unpruned} at validation reward {unpruned_mean:.1f}): validation reward {mean:.1f} +- {std:.1f}")
         bar.close()
 
         final = build_model(_checkpoint_dict(net, task, scale, T, bits, hdc, config, {}))
@@ -585,7 +594,7 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
 
 
 def _train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, data: _Dataset,
-               teacher: _Teacher, run_stage) -> dict:
+               teacher: _Teacher, run_stage, validate) -> dict:
     """Stage 4: HDC labels (Algorithm 3), pruning, fine-tuning towards the labels.
 
     Each round tunes the hidden layers towards the current labels, then recomputes the
@@ -646,4 +655,22 @@ def _train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int,
             break  # the other target cannot do better
     mean, std, labels, weights, target = best
     net.load_state_dict(weights)
-    return {"labels": labels, "reward_mean": mean, "reward_std": std, "target": target}
+    result = {"labels": labels, "reward_mean": mean, "reward_std": std, "target": target,
+              "unpruned": (int(labels[1].sum()), mean)}
+
+    # position pruning: the smallest nested subset that keeps the validation reward
+    model = _integer_model(net, task, scale, T, bits, None)
+    obs = np.concatenate(data.obs)
+    args = (_queries(model, obs), teacher.act(obs), data.tensors(teacher)[2].numpy(), labels[0], labels[1])
+    by_size = {int(m.sum()): [m] for m in prune_positions(*args)}
+    if 1 in by_size:
+        by_size[1] = single_positions(*args)[:PRUNE_SINGLES]
+    floor = min(mean, task.solved_reward) - PRUNE_TOLERANCE * abs(task.solved_reward)
+    for size in (k for k in PRUNE_SIZES if k in by_size):
+        for mask in by_size[size]:
+            hdc = (labels[0], mask)
+            m, sd = validate(_integer_model(net, task, scale, T, bits, hdc).act_batch)
+            if m >= floor:
+                result.update(labels=hdc, reward_mean=m, reward_std=sd)
+                return result
+    return result
