@@ -203,9 +203,9 @@ def write_docs(results: dict) -> None:
              "teacher of the task (trained once, by the first configuration, and reused by the",
              "others); `own stages` is everything after it (distillation, SNN, HDC, the final",
              "100-episode test); `from scratch` = teacher + own stages, what `train` takes without",
-             f"`--teacher`. Machine: {machine}. The runs behind this table went two at a time, one",
-             "per core (LunarLander beside the other three tasks), so these are upper bounds;",
-             "`benchmarks/bench_train.py` times the headline configurations one at a time.", "",
+             f"`--teacher`. Machine: {machine}. The own stages come from the last run of this script",
+             "(one configuration at a time); the teacher times from the run that trained the cached",
+             "teacher. `benchmarks/bench_train.py` times the headline configurations from scratch.", "",
              "| task | configuration | T | teacher (s) | teacher env steps | own stages (s) | from scratch (s) |",
              "|---|---|---|---|---|---|---|"]
     for p, e in results.items():

@@ -361,10 +361,11 @@ def comparison_table(models: list[dict]) -> str:
 
 
 def size_table(models: list[dict]) -> str:
-    rows = ["| task | configuration | structure | param bytes | KB | paper (Table 1) | C table bytes |",
+    rows = ["| task | configuration | structure | param bytes | KB (1024 B) | paper (Table 1) | C table bytes |",
             "|---|---|---|---|---|---|---|"]
     for m in models:
-        paper = PAPER_SIZE_KB.get(m["task"])
+        # Table 1 gives the size of the paper's HyperSNN network only (its headline configuration)
+        paper = PAPER_SIZE_KB.get(m["task"]) if m["label"] == PAPER_HEADLINE.get(m["task"]) else None
         rows.append(f"| {m['task']} | {m['label']} | {m['structure']} | {m['param_bytes']} | "
                     f"{m['param_bytes'] / 1024:.3f} | {'-' if paper is None else f'{paper} KB'} | "
                     f"{m['table_bytes']} |")

@@ -178,3 +178,25 @@ def test_hdc_retraining_fixes_a_bad_label_by_hand():
     from hypersnn_codegen.layers import hamming_classify, pack_bits
     _, pred = hamming_classify(pack_bits(q), pack_bits(refined))
     assert (pred == y).all()
+
+
+def test_position_pruning_is_nested_and_keeps_the_informative_position():
+    from hypersnn_codegen.convert import prune_positions, single_positions
+
+    # the action is position 2's bit; positions 0, 1, 3 are noise the labels also differ at
+    rng = np.random.default_rng(3)
+    q = rng.integers(0, 2, (300, 4)).astype(np.uint8)
+    y = q[:, 2].astype(np.int64)
+    labels = np.array([[0, 1, 0, 1], [1, 0, 1, 0]], dtype=np.uint8)
+    mask = np.ones(4, dtype=np.uint8)
+    masks = prune_positions(q, y, np.ones(300), labels, mask)
+    assert [int(m.sum()) for m in masks] == [3, 2, 1]
+    for bigger, smaller in zip([mask, *masks], masks):
+        assert np.all(smaller <= bigger)  # each a subset of the one before
+    assert masks[-1].tolist() == [0, 0, 1, 0]
+    singles = single_positions(q, y, np.ones(300), labels, mask)
+    assert singles[0].tolist() == [0, 0, 1, 0] and len(singles) == 4
+    # the pruned model decides by position 2 alone, without error
+    hdc = HammingClassifier(labels=labels, mask=masks[-1])
+    _, _, action = hdc.forward(q.reshape(300, 1, 4))
+    assert np.array_equal(action, y)

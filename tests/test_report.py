@@ -202,3 +202,21 @@ def test_same_report_twice_is_identical():
     a = report([str(ROOT / "examples/acrobot/snn8-hdc.pt")])
     b = report([str(ROOT / "examples/acrobot/snn8-hdc.pt")])
     assert a == b
+
+
+HEADLINES = [("cartpole/snn8-hdc.pt", "CartPole-v1", "snn8-hdc"), ("acrobot/snn8-hdc.pt", "Acrobot-v1", "snn8-hdc"),
+             ("mountaincar/snn8-hdc.pt", "MountainCar-v0", "snn8-hdc"),
+             ("lunarlander/snn8-T4.pt", "LunarLander-v3", "snn8-T4"),
+             ("lunarlander/snn8-hdc-T4.pt", "LunarLander-v3", "snn8-T4")]
+
+
+@pytest.mark.parametrize("path,task,paper_row", HEADLINES)
+def test_shipped_headline_models_cost_no_more_than_the_papers(path, task, paper_row):
+    from hypersnn_codegen.report import PAPER_SIZE_KB, PAPER_TOTAL_PJ
+
+    m = report([str(ROOT / "examples" / path)])["models"][0]
+    assert m["_worst_total"] <= PAPER_TOTAL_PJ[task][paper_row]  # at the paper's worst-case rate
+    if task != "MountainCar-v0":
+        # Table 1 (KB = 1024 bytes). MountainCar's 0.047 KB cannot be Net3's size: its first
+        # layer alone is 72 bytes at 8 bits (docs/energy.md).
+        assert m["param_bytes"] <= PAPER_SIZE_KB[task] * 1024

@@ -1,0 +1,129 @@
+"""Write docs/energy.md: the cost report of every shipped model beside the paper's figures.
+
+    .venv/bin/python benchmarks/energy_report.py
+
+For each task it runs, exactly as printed in docs/energy.md,
+
+    hypersnn-codegen report examples/TASK/*.pt --summary                       (worst case)
+    hypersnn-codegen report examples/TASK/*.pt --summary --spike-rate measured --episodes 100
+    hypersnn-codegen report examples/TASK/*.pt --format json --spike-rate measured --episodes 100 \
+        --out benchmarks/results/energy/TASK.json
+
+and builds the headline table from the JSON (which holds the worst case beside the measured
+one). Nothing in docs/energy.md is typed by hand except the prose.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hypersnn_codegen.report import PAPER_HEADLINE, PAPER_SIZE_KB, PAPER_TOTAL_PJ, fmt_pj  # noqa: E402
+
+TASK_DIRS = {"CartPole-v1": "cartpole", "Acrobot-v1": "acrobot", "MountainCar-v0": "mountaincar",
+             "LunarLander-v3": "lunarlander"}
+ORDER = ("mlp-fp32", "snn32", "snn8", "snn32-hdc", "snn8-hdc")
+OURS_HEADLINE = {"CartPole-v1": ["snn8-hdc"], "Acrobot-v1": ["snn8-hdc"], "MountainCar-v0": ["snn8-hdc"],
+                 "LunarLander-v3": ["snn8-T4", "snn8-hdc-T4"]}
+EPISODES = 100
+
+
+def models_of(task: str) -> list[str]:
+    d = ROOT / "examples" / TASK_DIRS[task]
+
+    def key(p: Path):
+        stem = p.stem
+        base, _, t = stem.partition("-T")
+        return (ORDER.index(base) if base in ORDER else len(ORDER), int(t or 1))
+
+    return [str(p.relative_to(ROOT)) for p in sorted(d.glob("*.pt"), key=key)]
+
+
+def run(args: list[str]) -> str:
+    cmd = "hypersnn-codegen " + " ".join(shlex.quote(a) for a in args)
+    print("$", cmd, flush=True)
+    r = subprocess.run([sys.executable, "-m", "hypersnn_codegen", *args], cwd=ROOT, capture_output=True,
+                       text=True)
+    if r.returncode != 0:
+        sys.exit(f"failed: {cmd}\n{r.stderr}")
+    return r.stdout
+
+
+def headline(results: dict[str, dict]) -> list[str]:
+    rows = ["| task | configuration | paper (pJ) | ours, worst case | ours, measured rate | "
+            "ours / our mlp-fp32 (worst) | (measured) | paper / its MLP | reward (measured) |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for task, data in results.items():
+        paper_cfg = PAPER_HEADLINE[task]
+        paper = PAPER_TOTAL_PJ[task]
+        for m in data["models"]:
+            if m["label"] not in OURS_HEADLINE[task]:
+                continue
+            p = paper.get(m["label"], paper[paper_cfg])
+            rows.append(
+                f"| {task} | {m['label']} | {float(p):.6g} ({paper_cfg}) | {fmt_pj(m['worst_total_energy_pj'])} | "
+                f"{fmt_pj(m['total_energy_pj'])} | {100 * m['worst_energy_vs_baseline']:.2f}% | "
+                f"{100 * m['energy_vs_baseline']:.2f}% | {100 * float(p / paper['mlp-fp32']):.2f}% | "
+                f"{m['reward']['mean']:.2f} |")
+    return rows
+
+
+def sizes(results: dict[str, dict]) -> list[str]:
+    rows = ["| task | configuration | structure | param bytes | KB (1024 B) | paper Table 1 | C table bytes |",
+            "|---|---|---|---|---|---|---|"]
+    for task, data in results.items():
+        for m in data["models"]:
+            if m["label"] in OURS_HEADLINE[task] or m["config"] == "mlp-fp32":
+                rows.append(f"| {task} | {m['label']} | {m['structure']} | {m['param_bytes']} | "
+                            f"{m['param_bytes'] / 1024:.3f} | "
+                            f"{f'{PAPER_SIZE_KB[task]} KB' if m['label'] == PAPER_HEADLINE[task] else '-'} | "
+                            f"{m['table_bytes']} |")
+    return rows
+
+
+def main() -> None:
+    out_dir = ROOT / "benchmarks" / "results" / "energy"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sections, results = [], {}
+    for task, d in TASK_DIRS.items():
+        paths = models_of(task)
+        worst_args = ["report", *paths, "--summary"]
+        worst_md = run(worst_args)
+        meas_args = ["report", *paths, "--summary", "--spike-rate", "measured", "--episodes", str(EPISODES)]
+        meas_md = run(meas_args)
+        json_path = f"benchmarks/results/energy/{d}.json"
+        run(["report", *paths, "--format", "json", "--spike-rate", "measured", "--episodes", str(EPISODES),
+             "--out", json_path])
+        results[task] = json.loads((ROOT / json_path).read_text())
+        paper = PAPER_TOTAL_PJ[task]
+        paper_rows = ["| configuration | paper total | paper / its MLP |", "|---|---|---|"]
+        paper_rows += [f"| {c} | {fmt_pj(float(v))} | {100 * float(v / paper['mlp-fp32']):.2f}% |"
+                       for c, v in paper.items()]
+        sections += [f"## {task}", "",
+                     "The paper's figures (the sum of its table's layer columns):", "", *paper_rows, "",
+                     "Ours, worst case (every neuron fires at every step, the paper's count):", "",
+                     "```", "hypersnn-codegen " + " ".join(shlex.quote(a) for a in worst_args), "```", "",
+                     *worst_md.strip().splitlines()[1:], "",
+                     f"Ours, at the spike rates measured over {EPISODES} episodes (seeds 0-{EPISODES - 1}, "
+                     "the paper's step cap), the worst case beside it:", "",
+                     "```", "hypersnn-codegen " + " ".join(shlex.quote(a) for a in meas_args), "```", "",
+                     *meas_md.split("### Model size")[0].strip().splitlines()[1:], ""]
+    template = (ROOT / "benchmarks" / "energy.md.in").read_text()
+    machine = f"{platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores"
+    text = (template.replace("@HEADLINE@", "\n".join(headline(results)))
+            .replace("@SIZES@", "\n".join(sizes(results)))
+            .replace("@TASKS@", "\n".join(sections).rstrip())
+            .replace("@MACHINE@", machine))
+    (ROOT / "docs" / "energy.md").write_text(text)
+    print("wrote docs/energy.md")
+
+
+if __name__ == "__main__":
+    main()
