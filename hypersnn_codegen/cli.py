@@ -119,6 +119,35 @@ def cmd_report(a) -> int:
     return 0
 
 
+def cmd_robustness(a) -> int:
+    from .robustness import parse_kinds, parse_levels, summary_table, sweep, write_outputs
+
+    kinds = parse_kinds(a.noise)
+    levels = parse_levels(a.levels) if a.levels else None
+    out = Path(a.out)
+    if out.exists() and not out.is_dir():
+        raise HypersnnError(f"--out {a.out}: exists and is not a directory")
+    result = sweep(a.models, kinds, levels, episodes=a.episodes, seed=a.seed, backend=a.backend,
+                   max_steps=a.max_steps, progress=not a.quiet)
+    command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
+    written = write_outputs(result, out, command)
+    print(summary_table(result))
+    print(f"\n{len(result['results'])} cells in {result['wall_time_s']:.1f} s; wrote "
+          + ", ".join(str(p) for p in written[:2]) + f" and {len(written) - 2} plots in {out}")
+    return 0
+
+
+def cmd_mpc(a) -> int:
+    from .mpc import mpc_table, parse_noise, parse_steps, table_text
+
+    result = mpc_table(a.model, parse_steps(a.steps), parse_noise(a.noise), episodes=a.episodes, seed=a.seed,
+                       max_steps=a.max_steps, backend=a.backend, baseline=a.baseline, progress=not a.quiet)
+    print(table_text(result), end="")
+    if a.json:
+        _write_json(a.json, result)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hypersnn-codegen",
                 description="Train HyperSNN control policies (integer spiking network + "
@@ -214,6 +243,43 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--summary", action="store_true", help="markdown: only the comparison and size tables")
     r.add_argument("--out", default=None, metavar="FILE", help="write to FILE instead of stdout")
     r.set_defaults(func=cmd_report)
+
+    rb = sub.add_parser("robustness", help="reward against sensor-noise level (the paper's Figures 5-20)",
+                        description="Run every MODEL under each noise kind at each level for N episodes "
+                                    "(episode k from reset(seed=S+k), the same noise for every model) and "
+                                    "write results.json, results.csv and one PNG per task and noise kind.")
+    rb.add_argument("models", nargs="+", metavar="MODEL", help="checkpoints (.pt)")
+    rb.add_argument("--noise", default="gaussian,uniform,poisson,jitter",
+                    help="comma-separated kinds: gaussian, uniform, poisson, jitter (default: all four)")
+    rb.add_argument("--levels", default=None, metavar="SPEC",
+                    help="levels k: 0,0.04,0.08 or start:stop:step (default: the paper's levels for the task)")
+    rb.add_argument("--episodes", type=_positive, default=100, help="episodes per level (default 100)")
+    rb.add_argument("--seed", type=_positive, default=0, help="first episode seed and noise seed (default 0)")
+    rb.add_argument("--max-steps", type=_positive, default=None,
+                    help="episode step cap (default: the paper's cap for the task)")
+    rb.add_argument("--backend", choices=("reference", "c"), default="reference",
+                    help="who acts: the Python reference (default) or the exported C compiled with gcc")
+    rb.add_argument("--out", default="robustness", metavar="DIR", help="output directory (default robustness/)")
+    rb.add_argument("--quiet", action="store_true", help="no progress bar")
+    rb.set_defaults(func=cmd_robustness)
+
+    mp = sub.add_parser("mpc", help="model predictive control for CartPole (Algorithm 4, Table 6)",
+                        description="Run Algorithm 4: at every step the policy's action is checked by rolling "
+                                    "a copy of the environment l steps ahead from the noisy observation, and "
+                                    "flipped if the rollout fails. Prints Table 6 with the energy per step.")
+    mp.add_argument("model", help="CartPole checkpoint (.pt)")
+    mp.add_argument("--steps", default="1..8", help="look-aheads l: 1..8 or 1,2,4 (default 1..8)")
+    mp.add_argument("--noise", default="gaussian:0.08", help="KIND:LEVEL (default gaussian:0.08)")
+    mp.add_argument("--episodes", type=_positive, default=100, help="episodes per look-ahead (default 100)")
+    mp.add_argument("--seed", type=_positive, default=0, help="first episode seed and noise seed (default 0)")
+    mp.add_argument("--max-steps", type=_positive, default=2000, help="episode cap (default 2000, the paper's)")
+    mp.add_argument("--backend", choices=("reference", "c"), default="reference")
+    mp.add_argument("--baseline", default=None, metavar="MODEL",
+                    help="the mlp-fp32 checkpoint to compare energy with (default: an FP32 network of the "
+                         "same shape, which costs the same)")
+    mp.add_argument("--json", default=None, help="write the results as JSON")
+    mp.add_argument("--quiet", action="store_true", help="no progress bar")
+    mp.set_defaults(func=cmd_mpc)
     return p
 
 

@@ -8,6 +8,7 @@ states, and every episode starts from a distinct one. Episodes end at terminatio
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import gymnasium as gym
@@ -31,6 +32,71 @@ def make_vector_env(env_id: str, n: int, max_steps: int) -> gym.vector.VectorEnv
         return gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", max_episode_steps=max_steps)
 
 
+@dataclass
+class EpisodeGroup:
+    """`episodes` episodes from reset(seed=seed + k), run in chunks of CHUNK environments.
+    perturb(chunk_start) -> f, with f(obs [n, n_obs]) -> the observations the policy sees
+    (called once per step with every environment of the chunk, finished ones included,
+    so what it draws does not depend on the policy)."""
+
+    episodes: int
+    seed: int
+    perturb: Callable[[int], Callable[[np.ndarray], np.ndarray]] | None = None
+
+
+def run_groups(policy: Callable[[np.ndarray], np.ndarray], env_id: str, groups: list[EpisodeGroup],
+               max_steps: int, on_step: Callable[[np.ndarray, np.ndarray], None] | None = None,
+               chunk: int = CHUNK, on_finished: Callable[[int], None] | None = None) -> tuple[list[np.ndarray], int]:
+    """Every episode of every group stepped in lockstep, with one policy call per step on
+    all active episodes together. Returns (rewards per group, total steps). A group's
+    rewards are the same whatever else runs beside it: each chunk is its own vector
+    environment, reset exactly as `run_episodes` resets it."""
+    chunks = []  # [group, start, n, env, perturb fn, obs, done, ret]
+    try:
+        for g, group in enumerate(groups):
+            for start in range(0, group.episodes, chunk):
+                n = min(chunk, group.episodes - start)
+                env = make_vector_env(env_id, n, max_steps)
+                obs, _ = env.reset(seed=group.seed + start)
+                fn = group.perturb(start) if group.perturb is not None else None
+                chunks.append([g, start, n, env, fn, obs, np.zeros(n, dtype=bool), np.zeros(n, dtype=np.float64)])
+        total_steps = 0
+        while True:
+            live = [c for c in chunks if not c[6].all()]
+            if not live:
+                break
+            seen = []
+            for c in live:
+                o = c[4](c[5]) if c[4] is not None else c[5]
+                seen.append(o[~c[6]])
+            batch = np.concatenate(seen)
+            a = np.asarray(policy(batch)).astype(np.int64)
+            if on_step is not None:
+                on_step(batch, a)
+            k = 0
+            for c, o in zip(live, seen):
+                active = ~c[6]
+                actions = np.zeros(c[2], dtype=np.int64)
+                actions[active] = a[k:k + len(o)]
+                k += len(o)
+                c[5], r, term, trunc, _ = c[3].step(actions)
+                c[7] += np.where(active, r, 0.0)
+                total_steps += int(active.sum())
+                newly = (term | trunc) & active
+                c[6] |= newly
+                if on_finished is not None and newly.any():
+                    on_finished(int(newly.sum()))
+                if c[6].all():
+                    c[3].close()
+    finally:
+        for c in chunks:
+            c[3].close()
+    rewards = [np.zeros(group.episodes, dtype=np.float64) for group in groups]
+    for c in chunks:
+        rewards[c[0]][c[1]:c[1] + c[2]] = c[7]
+    return rewards, total_steps
+
+
 def run_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, episodes: int,
                  seed: int, max_steps: int,
                  on_step: Callable[[np.ndarray, np.ndarray], None] | None = None,
@@ -39,28 +105,5 @@ def run_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, episod
 
     on_step(obs, actions) sees every observation the policy acted on (for verification
     and for collecting visited states)."""
-    rewards = np.zeros(episodes, dtype=np.float64)
-    total_steps = 0
-    for start in range(0, episodes, chunk):
-        n = min(chunk, episodes - start)
-        env = make_vector_env(env_id, n, max_steps)
-        try:
-            obs, _ = env.reset(seed=seed + start)
-            done = np.zeros(n, dtype=bool)
-            ret = np.zeros(n, dtype=np.float64)
-            while not done.all():
-                active = ~done
-                act_obs = obs[active]
-                a = np.asarray(policy(act_obs)).astype(np.int64)
-                if on_step is not None:
-                    on_step(act_obs, a)
-                actions = np.zeros(n, dtype=np.int64)
-                actions[active] = a
-                obs, r, term, trunc, _ = env.step(actions)
-                ret += np.where(active, r, 0.0)
-                total_steps += int(active.sum())
-                done |= (term | trunc) & active
-        finally:
-            env.close()
-        rewards[start:start + n] = ret
-    return rewards, total_steps
+    rewards, steps = run_groups(policy, env_id, [EpisodeGroup(episodes, seed)], max_steps, on_step, chunk)
+    return rewards[0], steps

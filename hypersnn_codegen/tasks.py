@@ -55,6 +55,13 @@ class Task:
     teacher: dict = field(default_factory=dict)
     timesteps: int = 100_000
     check_every: int = 2000
+    # Sensor noise (noise.py): per-input scale and the default levels of each noise kind.
+    noise_scale: tuple[float, ...] | None = None  # None: 1 for every input
+    noise_levels: dict = field(default_factory=dict)
+
+
+def _k(first: int, last: int, unit: float) -> tuple[float, ...]:
+    return tuple(round(k * unit, 10) for k in range(first, last + 1))
 
 
 TASKS: dict[str, Task] = {
@@ -69,6 +76,9 @@ TASKS: dict[str, Task] = {
                      buffer_size=100_000, learning_starts=1000, gamma=0.99,
                      target_update_interval=10, train_freq=64, gradient_steps=64,
                      exploration_fraction=0.16, exploration_final_eps=0.04),
+        # the paper's levels (section 3.3): k * 0.01
+        noise_levels={"gaussian": _k(0, 9, 0.01), "uniform": _k(3, 11, 0.01), "poisson": _k(0, 9, 0.01),
+                      "jitter": _k(0, 8, 0.01)},
     ),
     # cos/sin of both joint angles lie in [-1, 1]; the joint speeds are bounded by 4 pi
     # and 9 pi (the authors use 9 pi for every input, which leaves the cos/sin inputs
@@ -83,6 +93,10 @@ TASKS: dict[str, Task] = {
         teacher=_ZOO_DQN,
         timesteps=100_000,
         check_every=5000,
+        # the paper's relative noise: 0.1 k on the first four inputs, 0.4 k and 0.9 k on the
+        # two speeds, k = 1..9
+        noise_scale=(0.1, 0.1, 0.1, 0.1, 0.4, 0.9),
+        noise_levels=dict.fromkeys(("gaussian", "uniform", "poisson", "jitter"), _k(1, 9, 1.0)),
     ),
     # position in [-1.2, 0.6], velocity in [-0.07, 0.07]
     "MountainCar-v0": Task(
@@ -98,6 +112,10 @@ TASKS: dict[str, Task] = {
                      exploration_fraction=0.2, exploration_final_eps=0.07),
         timesteps=120_000,
         check_every=5000,
+        # the paper gives no levels for MountainCar: ours are relative to each input's range
+        # m, k * 0.01 * m for k = 0..9
+        noise_scale=(1.2, 0.07),
+        noise_levels=dict.fromkeys(("gaussian", "uniform", "poisson", "jitter"), _k(0, 9, 0.01)),
     ),
     # the authors' m = 2 for every input (positions, speeds, angle, leg contacts)
     "LunarLander-v3": Task(
@@ -110,6 +128,9 @@ TASKS: dict[str, Task] = {
         teacher=_ZOO_DQN,
         timesteps=250_000,
         check_every=10_000,
+        # as MountainCar: relative to the authors' m = 2, k * 0.01 * m for k = 0..9
+        noise_scale=(2.0,) * 8,
+        noise_levels=dict.fromkeys(("gaussian", "uniform", "poisson", "jitter"), _k(0, 9, 0.01)),
     ),
 }
 

@@ -1,0 +1,260 @@
+"""`robustness`: reward against sensor-noise level, for every model, noise kind and level.
+
+All (noise kind, level) cells of one model run side by side: one vector environment per
+cell and chunk, stepped in lockstep, with one batched policy call per step over every
+live episode (rollout.run_groups). Episode k of every cell starts from reset(seed=S+k),
+the initial states `evaluate` uses, so the level-0 cells reproduce `evaluate`'s reward;
+the noise of a cell depends only on (S, kind, level), so every model and both backends
+see the same noise, and the reference and the C (bit-exact) give identical rewards.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import HypersnnError
+from .noise import KINDS, LABELS, add_noise, check_kind, noise_rng, sample
+
+SCHEMA = "hypersnn-codegen/robustness/1"
+CONFIG_NAMES = {"mlp-fp32": "MLP (baseline, FP32)", "snn32": "32-bit input + 32-bit SNN",
+                "snn8": "8-bit input + 8-bit SNN", "snn32-hdc": "32-bit input + 32-bit SNN + HDC",
+                "snn8-hdc": "8-bit input + 8-bit SNN + HDC"}
+
+
+def parse_levels(spec: str) -> list[float]:
+    """'0,0.04,0.08' or 'start:stop:step' (stop included)."""
+    text = spec.strip()
+    try:
+        if ":" in text:
+            parts = [float(p) for p in text.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = parts
+            if step <= 0 or stop < start:
+                raise HypersnnError(f"--levels {spec!r}: start:stop:step needs step > 0 and stop >= start")
+            n = int(math.floor((stop - start) / step + 1e-9)) + 1
+            levels = [round(start + i * step, 10) for i in range(n)]
+        else:
+            levels = [float(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        raise HypersnnError(f"--levels {spec!r}: expected numbers like 0,0.04,0.08 or 0:0.09:0.01") from None
+    if not levels or any(not math.isfinite(v) or v < 0 for v in levels):
+        raise HypersnnError(f"--levels {spec!r}: expected finite levels >= 0")
+    return levels
+
+
+def parse_kinds(spec: str) -> list[str]:
+    kinds = [k.strip() for k in spec.split(",") if k.strip()]
+    if not kinds:
+        raise HypersnnError("--noise: give at least one of " + ", ".join(KINDS))
+    return [check_kind(k) for k in kinds]
+
+
+def model_label(ck: dict) -> str:
+    name = CONFIG_NAMES.get(ck["config"], ck["config"])
+    return name if ck["config"] == "mlp-fp32" else f"{name} (T = {ck['T']})"
+
+
+def _policy(model, path: str, backend: str):
+    if backend == "c":
+        from .codegen import default_name
+        from .verify import CompiledModel
+
+        return CompiledModel(model, default_name(path)).act_batch
+    if backend != "reference":
+        raise HypersnnError(f"--backend {backend!r}: expected reference or c")
+    return model.act_batch
+
+
+def sweep(paths: list[str], kinds: list[str], levels: list[float] | None = None, episodes: int = 100,
+          seed: int = 0, backend: str = "reference", max_steps: int | None = None,
+          progress: bool = True) -> dict:
+    from tqdm import tqdm
+
+    from .checkpoint import build_model, read
+    from .evaluate import default_max_steps
+    from .rollout import EpisodeGroup, run_groups
+    from .tasks import TASKS
+
+    if episodes < 1:
+        raise HypersnnError(f"--episodes {episodes}: expected >= 1")
+    loaded = []
+    for path in paths:
+        ck = read(path)
+        task = TASKS.get(ck["task"])
+        if task is None:
+            raise HypersnnError(f"{path}: task {ck['task']!r} has no noise settings")
+        cells = []
+        for kind in kinds:
+            for level in (levels if levels is not None else task.noise_levels[kind]):
+                cells.append((kind, float(level)))
+        loaded.append((path, ck, task, cells))
+    total = sum(len(c) for *_, c in loaded) * episodes
+    bar = tqdm(total=total, desc="robustness", unit="ep", disable=not progress, dynamic_ncols=True)
+    results, t0 = [], time.perf_counter()
+    try:
+        for path, ck, task, cells in loaded:
+            model = build_model(ck)
+            policy = _policy(model, path, backend)
+            scale = np.asarray(task.noise_scale if task.noise_scale is not None else
+                               np.ones(model.n_inputs), dtype=np.float64)
+            cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
+
+            def perturb_for(kind, level):
+                def at_chunk(start):
+                    rng = noise_rng(seed, kind, level, start)
+                    return lambda obs: add_noise(obs, sample(kind, rng, obs.shape[0], level, scale))
+                return at_chunk
+
+            groups = [EpisodeGroup(episodes, seed, perturb_for(kind, level)) for kind, level in cells]
+            bar.set_postfix(model=Path(path).name)
+            t1 = time.perf_counter()
+            rewards, steps = run_groups(policy, ck["task"], groups, cap, on_finished=bar.update)
+            wall = time.perf_counter() - t1
+            for (kind, level), r in zip(cells, rewards):
+                results.append({"model": str(path), "task": ck["task"], "config": ck["config"], "T": ck["T"],
+                                "label": model_label(ck), "noise": kind, "level": level,
+                                "reward_mean": float(r.mean()), "reward_std": float(r.std()),
+                                "reward_min": float(r.min()), "reward_max": float(r.max()),
+                                "rewards": [float(x) for x in r]})
+            results[-1]["_wall"] = wall  # per model, moved into `timing` below
+            results[-1]["_steps"] = steps
+    finally:
+        bar.close()
+    timing = []
+    for r in results:
+        if "_wall" in r:
+            timing.append({"model": r["model"], "wall_time_s": round(r.pop("_wall"), 2), "steps": r.pop("_steps")})
+    return {"schema": SCHEMA, "backend": backend, "episodes": episodes, "seed": seed,
+            "noise": kinds, "levels": levels, "results": results, "timing": timing,
+            "wall_time_s": round(time.perf_counter() - t0, 2)}
+
+
+def summary(result: dict) -> list[dict]:
+    """Per model: mean reward over every (noise, level) cell, and relative to the task's
+    mlp-fp32 model in the same sweep ((ours - mlp) / |mlp|), overall and per noise kind."""
+    by_model: dict[str, list[dict]] = {}
+    for r in result["results"]:
+        by_model.setdefault(r["model"], []).append(r)
+    rows = []
+    for path, rs in by_model.items():
+        task, config = rs[0]["task"], rs[0]["config"]
+        base = next((p for p, b in by_model.items() if b[0]["task"] == task and b[0]["config"] == "mlp-fp32"), None)
+        row = {"model": path, "task": task, "config": config, "label": rs[0]["label"],
+               "mean_reward": float(np.mean([r["reward_mean"] for r in rs])), "by_noise": {}}
+        for kind in dict.fromkeys(r["noise"] for r in rs):
+            mine = [r["reward_mean"] for r in rs if r["noise"] == kind]
+            entry = {"mean_reward": float(np.mean(mine))}
+            if base is not None:
+                theirs = [r["reward_mean"] for r in by_model[base] if r["noise"] == kind]
+                entry["vs_baseline"] = _relative(float(np.mean(mine)), float(np.mean(theirs)))
+            row["by_noise"][kind] = entry
+        if base is not None:
+            b = float(np.mean([r["reward_mean"] for r in by_model[base]]))
+            row["baseline"] = base
+            row["vs_baseline"] = _relative(row["mean_reward"], b)
+            # the paper's "average enhancement across noise types": the mean of the per-kind gains
+            row["vs_baseline_mean_over_noise"] = float(np.mean([e["vs_baseline"] for e in row["by_noise"].values()]))
+        rows.append(row)
+    return rows
+
+
+def _relative(ours: float, base: float) -> float:
+    return (ours - base) / abs(base) if base != 0 else 0.0
+
+
+def csv_text(result: dict) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["model", "task", "config", "T", "noise", "level", "episodes", "reward_mean", "reward_std",
+                "reward_min", "reward_max"])
+    for r in result["results"]:
+        w.writerow([r["model"], r["task"], r["config"], r["T"], r["noise"], repr(r["level"]), len(r["rewards"]),
+                    f"{r['reward_mean']:.6f}", f"{r['reward_std']:.6f}", f"{r['reward_min']:.6f}",
+                    f"{r['reward_max']:.6f}"])
+    return buf.getvalue()
+
+
+def plot(result: dict, out_dir: Path, command: str = "") -> list[Path]:
+    """One PNG per task and noise kind: mean reward against level, a band of +- one
+    standard deviation (clipped to the rewards seen), one line per model."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    tasks = list(dict.fromkeys(r["task"] for r in result["results"]))
+    for task in tasks:
+        for kind in dict.fromkeys(r["noise"] for r in result["results"] if r["task"] == task):
+            rs = [r for r in result["results"] if r["task"] == task and r["noise"] == kind]
+            fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
+            for model in dict.fromkeys(r["model"] for r in rs):
+                mr = sorted((r for r in rs if r["model"] == model), key=lambda r: r["level"])
+                x = np.array([r["level"] for r in mr])
+                y = np.array([r["reward_mean"] for r in mr])
+                s = np.array([r["reward_std"] for r in mr])
+                lo = np.maximum(y - s, [r["reward_min"] for r in mr])  # the band never leaves the
+                hi = np.minimum(y + s, [r["reward_max"] for r in mr])  # rewards actually seen
+                style = dict(linestyle="--", color="black") if mr[0]["config"] == "mlp-fp32" else {}
+                (line,) = ax.plot(x, y, marker="o", markersize=3, label=mr[0]["label"], **style)
+                ax.fill_between(x, lo, hi, alpha=0.12, color=line.get_color())
+            ax.set_xlabel(f"noise level k ({kind})")
+            ax.set_ylabel(f"mean reward ({len(rs[0]['rewards'])} episodes)")
+            ax.set_title(f"Performance under {LABELS[kind]} ({task})")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+            if command:
+                fig.text(0.01, 0.005, command, fontsize=5, color="gray", ha="left", va="bottom")
+            fig.tight_layout(rect=(0, 0.03, 1, 1))
+            path = out_dir / f"{task}-{kind}.png"
+            _atomic(path, lambda fh: fig.savefig(fh, format="png"), binary=True)
+            plt.close(fig)
+            written.append(path)
+    return written
+
+
+def _atomic(path: Path, write, binary: bool = False) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb" if binary else "w") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_outputs(result: dict, out_dir: str | os.PathLike, command: str = "") -> list[Path]:
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise HypersnnError(f"--out {out_dir}: exists and is not a directory")
+    data = dict(result, summary=summary(result), command=command)
+    _atomic(out / "results.json", lambda fh: fh.write(json.dumps(data, indent=2, sort_keys=True) + "\n"))
+    _atomic(out / "results.csv", lambda fh: fh.write(csv_text(result)))
+    return [out / "results.json", out / "results.csv", *plot(result, out, command)]
+
+
+def summary_table(result: dict) -> str:
+    rows = summary(result)
+    kinds = list(dict.fromkeys(r["noise"] for r in result["results"]))
+    head = ["task", "model", "mean reward", *[f"{k} vs mlp" for k in kinds], "vs mlp (all cells)",
+            "vs mlp (mean over noise)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        per = [f"{100 * r['by_noise'][k]['vs_baseline']:+.1f}%" if "vs_baseline" in r["by_noise"].get(k, {})
+               else "-" for k in kinds]
+        lines.append(f"| {r['task']} | {r['model']} | {r['mean_reward']:.2f} | " + " | ".join(per) + " | "
+                     + (f"{100 * r['vs_baseline']:+.1f}% | {100 * r['vs_baseline_mean_over_noise']:+.1f}%"
+                        if "vs_baseline" in r else "- | -") + " |")
+    return "\n".join(lines)
