@@ -128,7 +128,7 @@ def cmd_robustness(a) -> int:
     if out.exists() and not out.is_dir():
         raise HypersnnError(f"--out {a.out}: exists and is not a directory")
     result = sweep(a.models, kinds, levels, episodes=a.episodes, seed=a.seed, backend=a.backend,
-                   max_steps=a.max_steps, progress=not a.quiet)
+                   max_steps=a.max_steps, progress=not a.quiet, jobs=a.jobs)
     command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
     written = write_outputs(result, out, command)
     print(summary_table(result))
@@ -260,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--backend", choices=("reference", "c"), default="reference",
                     help="who acts: the Python reference (default) or the exported C compiled with gcc")
     rb.add_argument("--out", default="robustness", metavar="DIR", help="output directory (default robustness/)")
+    rb.add_argument("--jobs", type=_positive, default=None,
+                    help="worker processes (default: one per CPU); results do not depend on it")
     rb.add_argument("--quiet", action="store_true", help="no progress bar")
     rb.set_defaults(func=cmd_robustness)
 

@@ -75,68 +75,110 @@ def _policy(model, path: str, backend: str):
     return model.act_batch
 
 
+def _run_job(job: dict, progress_queue=None) -> list[dict]:
+    """One model under some (noise, level) cells: every cell's episodes side by side."""
+    from .checkpoint import build_model, read
+    from .rollout import EpisodeGroup, run_groups
+
+    path, seed, episodes, cap = job["path"], job["seed"], job["episodes"], job["max_steps"]
+    ck = read(path)
+    model = build_model(ck)
+    policy = _policy(model, path, job["backend"])
+    scale = np.asarray(job["scale"], dtype=np.float64)
+
+    def perturb_for(kind, level):
+        def at_chunk(start):
+            rng = noise_rng(seed, kind, level, start)
+            return lambda obs: add_noise(obs, sample(kind, rng, obs.shape[0], level, scale))
+        return at_chunk
+
+    groups = [EpisodeGroup(episodes, seed, perturb_for(kind, level)) for kind, level in job["cells"]]
+    report = (lambda n: progress_queue.put(n)) if progress_queue is not None else None
+    t0 = time.perf_counter()
+    rewards, steps = run_groups(policy, ck["task"], groups, cap, on_finished=report)
+    wall = time.perf_counter() - t0
+    out = []
+    for (kind, level), r in zip(job["cells"], rewards):
+        out.append({"model": str(path), "task": ck["task"], "config": ck["config"], "T": ck["T"],
+                    "label": model_label(ck), "noise": kind, "level": level,
+                    "reward_mean": float(r.mean()), "reward_std": float(r.std()),
+                    "reward_min": float(r.min()), "reward_max": float(r.max()),
+                    "rewards": [float(x) for x in r]})
+    return {"cells": out, "run_time_s": wall, "steps": steps, "model": str(path)}
+
+
+def _job_worker(args):
+    job, queue = args
+    return _run_job(job, queue)
+
+
 def sweep(paths: list[str], kinds: list[str], levels: list[float] | None = None, episodes: int = 100,
           seed: int = 0, backend: str = "reference", max_steps: int | None = None,
-          progress: bool = True) -> dict:
+          progress: bool = True, jobs: int | None = None) -> dict:
+    """jobs: worker processes (default: the CPUs this process may use). The work is split
+    by model and noise kind; a cell's result does not depend on the split."""
     from tqdm import tqdm
 
-    from .checkpoint import build_model, read
+    from .checkpoint import read
     from .evaluate import default_max_steps
-    from .rollout import EpisodeGroup, run_groups
     from .tasks import TASKS
 
     if episodes < 1:
         raise HypersnnError(f"--episodes {episodes}: expected >= 1")
-    loaded = []
+    if backend not in ("reference", "c"):
+        raise HypersnnError(f"--backend {backend!r}: expected reference or c")
+    work = []
     for path in paths:
         ck = read(path)
         task = TASKS.get(ck["task"])
         if task is None:
             raise HypersnnError(f"{path}: task {ck['task']!r} has no noise settings")
-        cells = []
+        n_in = int(ck["architecture"]["n_inputs"])
+        scale = list(task.noise_scale) if task.noise_scale is not None else [1.0] * n_in
+        cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
         for kind in kinds:
-            for level in (levels if levels is not None else task.noise_levels[kind]):
-                cells.append((kind, float(level)))
-        loaded.append((path, ck, task, cells))
-    total = sum(len(c) for *_, c in loaded) * episodes
+            cells = [(kind, float(level)) for level in (levels if levels is not None else task.noise_levels[kind])]
+            work.append({"path": str(path), "seed": seed, "episodes": episodes, "max_steps": cap,
+                         "backend": backend, "scale": scale, "cells": cells})
+    total = sum(len(j["cells"]) for j in work) * episodes
+    jobs = max(1, min(jobs or len(os.sched_getaffinity(0)), len(work)))
     bar = tqdm(total=total, desc="robustness", unit="ep", disable=not progress, dynamic_ncols=True)
-    results, t0 = [], time.perf_counter()
+    t0 = time.perf_counter()
     try:
-        for path, ck, task, cells in loaded:
-            model = build_model(ck)
-            policy = _policy(model, path, backend)
-            scale = np.asarray(task.noise_scale if task.noise_scale is not None else
-                               np.ones(model.n_inputs), dtype=np.float64)
-            cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
+        if jobs == 1:
+            parts = [_run_job(j) for j in work]
+            for p in parts:
+                bar.update(sum(len(c["rewards"]) for c in p["cells"]))
+        else:
+            import multiprocessing as mp
+            import queue as queue_mod
 
-            def perturb_for(kind, level):
-                def at_chunk(start):
-                    rng = noise_rng(seed, kind, level, start)
-                    return lambda obs: add_noise(obs, sample(kind, rng, obs.shape[0], level, scale))
-                return at_chunk
-
-            groups = [EpisodeGroup(episodes, seed, perturb_for(kind, level)) for kind, level in cells]
-            bar.set_postfix(model=Path(path).name)
-            t1 = time.perf_counter()
-            rewards, steps = run_groups(policy, ck["task"], groups, cap, on_finished=bar.update)
-            wall = time.perf_counter() - t1
-            for (kind, level), r in zip(cells, rewards):
-                results.append({"model": str(path), "task": ck["task"], "config": ck["config"], "T": ck["T"],
-                                "label": model_label(ck), "noise": kind, "level": level,
-                                "reward_mean": float(r.mean()), "reward_std": float(r.std()),
-                                "reward_min": float(r.min()), "reward_max": float(r.max()),
-                                "rewards": [float(x) for x in r]})
-            results[-1]["_wall"] = wall  # per model, moved into `timing` below
-            results[-1]["_steps"] = steps
+            ctx = mp.get_context("spawn")  # no fork of a process that may hold threads
+            with ctx.Manager() as manager, ctx.Pool(jobs) as pool:
+                q = manager.Queue()
+                pending = pool.map_async(_job_worker, [(j, q) for j in work], chunksize=1)
+                while not pending.ready():
+                    try:
+                        bar.update(q.get(timeout=0.2))
+                    except queue_mod.Empty:
+                        pass
+                parts = pending.get()
+                while True:
+                    try:
+                        bar.update(q.get_nowait())
+                    except queue_mod.Empty:
+                        break
     finally:
         bar.close()
-    timing = []
-    for r in results:
-        if "_wall" in r:
-            timing.append({"model": r["model"], "wall_time_s": round(r.pop("_wall"), 2), "steps": r.pop("_steps")})
+    results, timing = [], {}
+    for p in parts:  # per model: its jobs' run time (summed over workers) and env steps
+        results += p["cells"]
+        t = timing.setdefault(p["model"], {"model": p["model"], "run_time_s": 0.0, "steps": 0})
+        t["run_time_s"] = round(t["run_time_s"] + p["run_time_s"], 2)
+        t["steps"] += p["steps"]
     return {"schema": SCHEMA, "backend": backend, "episodes": episodes, "seed": seed,
-            "noise": kinds, "levels": levels, "results": results, "timing": timing,
-            "wall_time_s": round(time.perf_counter() - t0, 2)}
+            "noise": kinds, "levels": levels, "results": results, "timing": list(timing.values()),
+            "jobs": jobs, "wall_time_s": round(time.perf_counter() - t0, 2)}
 
 
 def summary(result: dict) -> list[dict]:
@@ -164,6 +206,9 @@ def summary(result: dict) -> list[dict]:
             row["vs_baseline"] = _relative(row["mean_reward"], b)
             # the paper's "average enhancement across noise types": the mean of the per-kind gains
             row["vs_baseline_mean_over_noise"] = float(np.mean([e["vs_baseline"] for e in row["by_noise"].values()]))
+            # the paper's LunarLander figure ("surpasses the baseline by an average factor of
+            # 1.824"): the ratio of the mean rewards, where the baseline's is positive
+            row["ratio_to_baseline"] = row["mean_reward"] / b if b > 0 else None
         rows.append(row)
     return rows
 

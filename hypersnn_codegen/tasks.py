@@ -112,9 +112,8 @@ TASKS: dict[str, Task] = {
                      exploration_fraction=0.2, exploration_final_eps=0.07),
         timesteps=120_000,
         check_every=5000,
-        # the paper gives no levels for MountainCar: ours are relative to each input's range
-        # m, k * 0.01 * m for k = 0..9
-        noise_scale=(1.2, 0.07),
+        # k * 0.01, k = 0..9, as for CartPole: the paper quotes MountainCar levels so
+        # ("the MLP baseline ... hitting -200.0 by +0.05GN")
         noise_levels=dict.fromkeys(("gaussian", "uniform", "poisson", "jitter"), _k(0, 9, 0.01)),
     ),
     # the authors' m = 2 for every input (positions, speeds, angle, leg contacts)
@@ -128,8 +127,7 @@ TASKS: dict[str, Task] = {
         teacher=_ZOO_DQN,
         timesteps=250_000,
         check_every=10_000,
-        # as MountainCar: relative to the authors' m = 2, k * 0.01 * m for k = 0..9
-        noise_scale=(2.0,) * 8,
+        # k * 0.01, k = 0..9, as for CartPole and MountainCar (the paper does not list them)
         noise_levels=dict.fromkeys(("gaussian", "uniform", "poisson", "jitter"), _k(0, 9, 0.01)),
     ),
 }

@@ -138,3 +138,11 @@ def test_mpc_cli(tmp_path):
     assert r.returncode == 2 and "CartPole" in r.stderr
     r = run_cli("mpc", CARTPOLE[1], "--steps", "x")
     assert r.returncode == 2 and "--steps" in r.stderr
+
+
+def test_results_do_not_depend_on_the_number_of_workers():
+    args = dict(kinds=["gaussian", "uniform"], levels=[0.05, 0.1], episodes=5, max_steps=200, progress=False)
+    one = sweep(CARTPOLE, jobs=1, **args)
+    two = sweep(CARTPOLE, jobs=2, **args)
+    key = lambda r: (r["model"], r["noise"], r["level"])  # noqa: E731
+    assert sorted(one["results"], key=key) == sorted(two["results"], key=key)
