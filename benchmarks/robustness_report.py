@@ -12,7 +12,8 @@ For each task it runs, exactly as printed in docs/robustness.md,
     hypersnn-codegen mpc examples/cartpole/snn8-hdc.pt --steps 0..8 --noise gaussian:0.3 --json ...
 
 Sweep times go to benchmarks/results/robustness_times.md. One task at a time, nothing
-else running, so the times are this machine's.
+else running, so the times are this machine's. --docs-only rebuilds the page from the
+JSON the commands wrote; --replot draws the plots again from it.
 """
 
 from __future__ import annotations
@@ -69,12 +70,12 @@ def stem(path: str) -> str:
     return Path(path).stem
 
 
-def task_section(task: str, data: dict, cmd: str, wall: float) -> list[str]:
+def task_section(task: str, data: dict, cmd: str) -> list[str]:
     d = TASK_DIRS[task]
     rows = data["summary"]
     kinds = data["noise"]
     out = [f"## {task}", "", "```", cmd, "```", "",
-           f"{len(data['results'])} cells x {data['episodes']} episodes in {wall:.0f} s (whole command). "
+           f"{len(data['results'])} cells x {data['episodes']} episodes in {data['wall_time_s']:.0f} s. "
            f"The paper: {PAPER_CLAIM[task]}.", "",
            "| model | mean reward over all cells | " + " | ".join(f"{k} vs MLP" for k in kinds)
            + " | vs MLP, mean over noise kinds | mean reward / MLP's |",
@@ -94,20 +95,29 @@ def task_section(task: str, data: dict, cmd: str, wall: float) -> list[str]:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--tasks", default=",".join(TASK_DIRS))
-    a = ap.parse_args()
+def sweep_args(task: str) -> list[str]:
+    return ["robustness", *models_of(task), "--episodes", "100", "--out", f"docs/robustness/{TASK_DIRS[task]}",
+            "--quiet"]
+
+
+def mpc_args(noise: str, steps: str) -> list[str]:
+    return ["mpc", "examples/cartpole/snn8-hdc.pt", "--steps", steps, "--noise", noise,
+            "--baseline", "examples/cartpole/mlp-fp32.pt", "--json", f"docs/robustness/mpc-{noise.replace(':', '-')}.json",
+            "--quiet"]
+
+
+def write_docs() -> None:
+    """docs/robustness.md and the sweep times, from the JSON the commands wrote."""
+    from hypersnn_codegen.mpc import table_text
+
     sections, times, headline = [], [], []
-    for task in a.tasks.split(","):
-        d = TASK_DIRS[task]
-        args = ["robustness", *models_of(task), "--episodes", "100", "--out", f"docs/robustness/{d}", "--quiet"]
-        _, wall = run(args)
+    for task, d in TASK_DIRS.items():
         data = json.loads((ROOT / "docs" / "robustness" / d / "results.json").read_text())
         steps = sum(t["steps"] for t in data["timing"])
+        wall = data["wall_time_s"]
         times.append(f"| {task} | {len(models_of(task))} | {len(data['results'])} | {data['episodes']} | "
-                     f"{steps:,} | {wall:.0f} s | {steps / wall:,.0f} |")
-        sections += task_section(task, data, "hypersnn-codegen " + " ".join(shlex.quote(x) for x in args), wall)
+                     f"{steps:,} | {data['jobs']} | {wall:.0f} s | {steps / wall:,.0f} |")
+        sections += task_section(task, data, "hypersnn-codegen " + " ".join(shlex.quote(x) for x in sweep_args(task)))
         for r in data["summary"]:
             if stem(r["model"]) in HEADLINE[task]:
                 headline.append(f"| {task} | {stem(r['model'])} | {r['mean_reward']:.2f} | "
@@ -115,15 +125,13 @@ def main() -> None:
                                 f"{'yes' if r['vs_baseline'] >= 0 else 'no'} |")
     mpc = []
     for noise, steps in MPC_RUNS:
-        out = f"docs/robustness/mpc-{noise.replace(':', '-')}.json"
-        args = ["mpc", "examples/cartpole/snn8-hdc.pt", "--steps", steps, "--noise", noise,
-                "--baseline", "examples/cartpole/mlp-fp32.pt", "--json", out, "--quiet"]
-        text, wall = run(args)
+        args = mpc_args(noise, steps)
+        result = json.loads((ROOT / args[args.index("--json") + 1]).read_text())
         mpc += ["```", "hypersnn-codegen " + " ".join(shlex.quote(x) for x in args), "```", "",
-                *text.strip().splitlines(), "", f"({wall:.0f} s)", ""]
+                *table_text(result).strip().splitlines(), "", f"({result['wall_time_s']:.0f} s)", ""]
     machine = f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores"
-    timing = ["| task | models | cells | episodes per cell | env steps | wall time | steps/s |",
-              "|---|---|---|---|---|---|---|", *times]
+    timing = ["| task | models | cells | episodes per cell | env steps | worker processes | wall time | steps/s |",
+              "|---|---|---|---|---|---|---|---|", *times]
     template = (ROOT / "benchmarks" / "robustness.md.in").read_text()
     text = (template.replace("@HEADLINE@", "\n".join(
                 ["| task | model | mean reward over all cells | vs our mlp-fp32 (all cells) | "
@@ -132,14 +140,34 @@ def main() -> None:
             .replace("@MPC@", "\n".join(mpc).rstrip())
             .replace("@TIMING@", "\n".join(timing))
             .replace("@MACHINE@", machine))
-    if a.tasks == ",".join(TASK_DIRS):
-        (ROOT / "docs" / "robustness.md").write_text(text)
-        (ROOT / "benchmarks" / "results" / "robustness_times.md").write_text(
-            "# Robustness sweep times\n\nGenerated by `.venv/bin/python benchmarks/robustness_report.py` "
-            f"on {machine}, one task at a time.\n\n" + "\n".join(timing) + "\n")
-        print("wrote docs/robustness.md and benchmarks/results/robustness_times.md")
-    else:
-        print("\n".join(timing))
+    (ROOT / "docs" / "robustness.md").write_text(text)
+    (ROOT / "benchmarks" / "results" / "robustness_times.md").write_text(
+        "# Robustness sweep times\n\nGenerated by `.venv/bin/python benchmarks/robustness_report.py` "
+        f"on {machine}, one task at a time (wall time of the sweep, as its results.json records).\n\n"
+        + "\n".join(timing) + "\n")
+    print("wrote docs/robustness.md and benchmarks/results/robustness_times.md")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tasks", default=",".join(TASK_DIRS))
+    ap.add_argument("--replot", action="store_true",
+                    help="only draw the plots again from the stored results.json files")
+    ap.add_argument("--docs-only", action="store_true", help="only rewrite the docs from the stored JSON")
+    a = ap.parse_args()
+    if a.replot:
+        from hypersnn_codegen.robustness import replot
+
+        for task in a.tasks.split(","):
+            for p in replot(ROOT / "docs" / "robustness" / TASK_DIRS[task]):
+                print("wrote", p.relative_to(ROOT))
+        return
+    if not a.docs_only:
+        for task in a.tasks.split(","):
+            run(sweep_args(task))
+        for noise, steps in MPC_RUNS:
+            run(mpc_args(noise, steps))
+    write_docs()
 
 
 if __name__ == "__main__":

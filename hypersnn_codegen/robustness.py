@@ -16,6 +16,7 @@ import json
 import math
 import os
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
@@ -258,9 +259,10 @@ def plot(result: dict, out_dir: Path, command: str = "") -> list[Path]:
             ax.set_title(f"Performance under {LABELS[kind]} ({task})")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
-            if command:
-                fig.text(0.01, 0.005, command, fontsize=5, color="gray", ha="left", va="bottom")
-            fig.tight_layout(rect=(0, 0.03, 1, 1))
+            lines = textwrap.wrap(command, 150) if command else []
+            if lines:  # the figure names the command that produced it
+                fig.text(0.01, 0.005, "\n".join(lines), fontsize=5, color="gray", ha="left", va="bottom")
+            fig.tight_layout(rect=(0, 0.012 + 0.018 * len(lines), 1, 1))
             path = out_dir / f"{task}-{kind}.png"
             _atomic(path, lambda fh: fig.savefig(fh, format="png"), binary=True)
             plt.close(fig)
@@ -303,3 +305,12 @@ def summary_table(result: dict) -> str:
                      + (f"{100 * r['vs_baseline']:+.1f}% | {100 * r['vs_baseline_mean_over_noise']:+.1f}%"
                         if "vs_baseline" in r else "- | -") + " |")
     return "\n".join(lines)
+
+
+def replot(out_dir: str | os.PathLike) -> list[Path]:
+    """Draw the plots of a finished sweep again from its results.json (same figures the
+    sweep drew; for changes to the plotting alone)."""
+    out = Path(out_dir)
+    data = json.loads((out / "results.json").read_text())
+    return plot(data, out, data.get("command", ""))
+
