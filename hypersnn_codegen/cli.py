@@ -148,6 +148,32 @@ def cmd_mpc(a) -> int:
     return 0
 
 
+def cmd_mcu(a) -> int:
+    from .mcu import TARGETS, run_mcu
+
+    targets = [t.strip() for t in a.target.split(",") if t.strip()]
+    for t in targets:
+        if t not in TARGETS:
+            raise HypersnnError(f"--target {t!r}: expected one of {', '.join(TARGETS)}")
+    inputs = [k.strip() for k in a.inputs.split(",") if k.strip()]
+    for k in inputs:
+        if k not in ("trace", "random", "edge"):
+            raise HypersnnError(f"--inputs {k!r}: expected trace, random or edge")
+    results = []
+    print("| model | target | inputs | mismatches | flash B | RAM B | stack B | instructions (act) | (act_q) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for path in a.models:
+        for t in targets:
+            r = run_mcu(path, t, inputs, opt=a.opt, random_count=a.random, seed=a.seed)
+            results.append(r)
+            print(f"| {path} | {t} | {sum(r['inputs'].values())} | {r['mismatches']} | {r['flash_bytes']} | "
+                  f"{r['ram_bytes']} | {r['stack_bytes']} | {r['instructions_per_inference']} | "
+                  f"{r.get('instructions_per_inference_q', '-')} |", flush=True)
+    if a.json:
+        _write_json(a.json, {"results": results})
+    return 1 if any(r["mismatches"] for r in results) else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hypersnn-codegen",
                 description="Train HyperSNN control policies (integer spiking network + "
@@ -282,6 +308,22 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--json", default=None, help="write the results as JSON")
     mp.add_argument("--quiet", action="store_true", help="no progress bar")
     mp.set_defaults(func=cmd_mpc)
+
+    mc = sub.add_parser("mcu", help="build the C for Cortex-M, run it under QEMU, check it bit-exact, measure it",
+                        description="Build a test firmware around each MODEL's exported header for each target, "
+                                    "run it under QEMU with semihosting, compare every action and trace value "
+                                    "with the reference, and measure flash, static RAM, stack and instructions "
+                                    "per action. Exit 1 on any mismatch.")
+    mc.add_argument("models", nargs="+", metavar="MODEL", help="checkpoints (.pt)")
+    mc.add_argument("--target", default="cortex-m0plus,cortex-m4f",
+                    help="comma-separated: cortex-m0plus, cortex-m3, cortex-m4f (default cortex-m0plus,cortex-m4f)")
+    mc.add_argument("--inputs", default="trace,random,edge",
+                    help="comma-separated: trace (a recorded 500-step episode), random, edge (default: all)")
+    mc.add_argument("--random", type=_positive, default=10_000, help="random inputs (default 10000)")
+    mc.add_argument("--seed", type=_positive, default=0)
+    mc.add_argument("--opt", choices=("-Os", "-O2"), default="-Os", help="optimisation level (default -Os)")
+    mc.add_argument("--json", default=None, metavar="FILE", help="write the results as JSON")
+    mc.set_defaults(func=cmd_mcu)
     return p
 
 

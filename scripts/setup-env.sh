@@ -4,13 +4,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# tool -> Debian packages: host compilers, and the Cortex-M cross compiler and emulator
+# the MCU tests use (tests/test_mcu.py)
+declare -A packages=(
+  [gcc]="gcc libc6-dev" [g++]="g++" [clang]="clang"
+  [arm-none-eabi-gcc]="gcc-arm-none-eabi libnewlib-arm-none-eabi" [qemu-system-arm]="qemu-system-arm"
+)
 need=()
-for tool in gcc g++ clang; do command -v "$tool" >/dev/null 2>&1 || need+=("$tool"); done
+for tool in gcc g++ clang arm-none-eabi-gcc qemu-system-arm; do
+  command -v "$tool" >/dev/null 2>&1 || need+=(${packages[$tool]})
+done
 if [ ${#need[@]} -gt 0 ]; then
   sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
   echo "installing ${need[*]} (apt)"
   $sudo apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends gcc g++ clang libc6-dev >/dev/null
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
 fi
 
 if [ ! -x .venv/bin/python ]; then

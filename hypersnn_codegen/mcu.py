@@ -1,0 +1,237 @@
+"""`mcu`: the exported C built for microcontroller instruction sets and run under emulation.
+
+Cortex-M0+ (QEMU microbit, an ARMv6-M core), Cortex-M3 (mps2-an385) and Cortex-M4F
+(mps2-an386), with semihosting. For each model and target a test firmware (harness
+template `mcu_harness.c.j2`, startup and linker scripts in `runtime/mcu/`) runs the
+model's trace, act and act_q entries on every input and prints the flattened trace, which
+is compared with the Python reference, value for value. Separate builds measure the
+instructions of one call (QEMU single-stepping with an execution log, counted between
+two marker functions: every instruction from the call to its return, library routines
+included), the stack it uses (RAM painted below the stack pointer) and the flash and
+static RAM the model adds to the firmware (a build with one call of the float entry
+against the same build without the model).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import HypersnnError
+
+TARGETS = {
+    "cortex-m0plus": {"cflags": ["-mcpu=cortex-m0plus", "-mthumb", "-mfloat-abi=soft"], "machine": "microbit",
+                      "ld": "microbit.ld", "batch": 1500},
+    "cortex-m3": {"cflags": ["-mcpu=cortex-m3", "-mthumb", "-mfloat-abi=soft"], "machine": "mps2-an385",
+                  "ld": "mps2.ld", "batch": 20000},
+    "cortex-m4f": {"cflags": ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"],
+                   "machine": "mps2-an386", "ld": "mps2.ld", "batch": 20000},
+}
+CC = "arm-none-eabi-gcc"
+QEMU = "qemu-system-arm"
+WARNINGS = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+
+
+def _tool(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        raise HypersnnError(f"{name} not found: install gcc-arm-none-eabi and qemu-system-arm "
+                            "(bash scripts/setup-env.sh --mcu does)")
+    return path
+
+
+def _run(cmd: list[str], what: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        raise HypersnnError(f"{what}: timed out after {timeout:.0f} s") from None
+    if r.returncode != 0:
+        first = (r.stderr or r.stdout).strip().splitlines()
+        raise HypersnnError(f"{what} failed: {first[0] if first else 'exit ' + str(r.returncode)}")
+    return r
+
+
+class Firmware:
+    """One model exported into a build directory, built for one target in several modes."""
+
+    def __init__(self, model, name: str, target: str, opt: str = "-Os", workdir: str | None = None):
+        from .codegen import _environment, render, write_files
+        from .resources import runtime_dir
+
+        if target not in TARGETS:
+            raise HypersnnError(f"--target {target!r}: expected one of {', '.join(TARGETS)}")
+        self.model, self.name, self.target, self.opt = model, name, target, opt
+        self.spec = TARGETS[target]
+        self._tmp = tempfile.TemporaryDirectory(prefix="hsnn-mcu-") if workdir is None else None
+        self.dir = Path(workdir or self._tmp.name)
+        write_files(render(model, name), self.dir)
+        fields = model.trace_fields()
+        width = sum(f.size for f in fields) + 2
+        harness = _environment().get_template("mcu_harness.c.j2").render(
+            name=name, NAME=name.upper(), trace_fields=fields, integer=model.kind == "integer",
+            line_len=17 * width + 4)
+        (self.dir / "harness.c").write_text(harness)
+        self.runtime = runtime_dir() / "mcu" / "cortex_m"
+        self.fields = fields
+
+    def _inputs(self, obs: np.ndarray) -> None:
+        bits = np.ascontiguousarray(np.asarray(obs, dtype=np.float32)).view(np.uint32)
+        rows = ",\n".join("    {" + ", ".join(f"0x{int(v):08X}u" for v in row) + "}" for row in bits)
+        (self.dir / "hsnn_inputs.h").write_text(
+            "#include <stdint.h>\n"
+            f"#define HSNN_N_INPUTS {bits.shape[0]}u\n"
+            f"static const uint32_t hsnn_inputs[{bits.shape[0]}][{bits.shape[1]}] = {{\n{rows}\n}};\n")
+
+    def build(self, mode: str, obs: np.ndarray, call: str | None = None) -> Path:
+        self._inputs(obs)
+        elf = self.dir / f"{mode.lower()}.elf"
+        defs = [f"-DHSNN_MODE_{mode}"]
+        if call:
+            defs.append(f"-DHSNN_MEASURED_CALL={call}")
+        cmd = [_tool(CC), "-std=c99", self.opt, *WARNINGS, *self.spec["cflags"], "-ffunction-sections",
+               "-fdata-sections", "-ffreestanding", "-nostdlib", "-nostartfiles", *defs, "-I", str(self.dir),
+               "-T", self.spec["ld"], "-L", str(self.runtime), str(self.runtime / "startup.c"),
+               str(self.dir / "harness.c"), "-lgcc", "-Wl,--gc-sections", "-o", str(elf)]
+        _run(cmd, f"{CC} ({self.target}, {mode.lower()})")
+        return elf
+
+    def qemu(self, elf: Path, extra: list[str] | None = None, timeout: float = 600) -> str:
+        cmd = [_tool(QEMU), "-M", self.spec["machine"], "-nographic",
+               "-semihosting-config", "enable=on,target=native", *(extra or []), "-kernel", str(elf)]
+        out = _run(cmd, f"{QEMU} -M {self.spec['machine']}", timeout).stderr  # semihosting writes there
+        if "FAULT" in out or not out.rstrip().endswith("END"):
+            raise HypersnnError(f"{self.target}: the firmware did not finish ({out.strip()[-80:]!r})")
+        return out
+
+    # ------------------------------------------------------------------ checks
+
+    def check(self, obs: np.ndarray) -> dict:
+        """Run the trace, act and act_q entries on every observation; count mismatches."""
+        from .verify import as_integers, flatten
+
+        integer = self.model.kind == "integer"
+        n_entries = 2 if integer else 1
+        mismatches, fields_bad = 0, set()
+        batch = self.spec["batch"]
+        for start in range(0, len(obs), batch):
+            chunk = obs[start:start + batch]
+            out = self.qemu(self.build("CHECK", chunk))
+            lines = out.strip().splitlines()[:-1]
+            if len(lines) != len(chunk):
+                raise HypersnnError(f"{self.target}: expected {len(chunk)} result lines, got {len(lines)}")
+            got = np.array([[int(v, 16) for v in ln.split()] for ln in lines], dtype=np.uint64).view(np.int64)
+            ref = as_integers(self.model.trace_batch(chunk), self.fields)
+            want = np.concatenate([flatten(ref, self.fields),
+                                   np.repeat(ref["action"][:, None], n_entries, axis=1)], axis=1)
+            bad = (got != want).any(axis=1)
+            mismatches += int(bad.sum())
+            if bad.any():
+                pos = 0
+                for f in self.fields:
+                    if (got[:, pos:pos + f.size] != want[:, pos:pos + f.size]).any():
+                        fields_bad.add(f.name)
+                    pos += f.size
+        return {"inputs": int(len(obs)), "mismatches": mismatches, "fields": sorted(fields_bad)}
+
+    # ------------------------------------------------------------------ measurements
+
+    def _symbols(self, elf: Path) -> dict[str, int]:
+        nm = _run([_tool("arm-none-eabi-nm"), str(elf)], "arm-none-eabi-nm").stdout
+        return {parts[2]: int(parts[0], 16) & ~1 for parts in (l.split() for l in nm.splitlines()) if len(parts) == 3}
+
+    def instructions(self, obs: np.ndarray, entry: str = "act") -> dict:
+        """Instructions executed by one call of the entry (float `act` or integer `act_q`)
+        and the stack it used, on the first observation."""
+        call = {"act": "hsnn_measure_act(o)", "act_q": "hsnn_measure_act_q(xq)", "none": "0"}[entry]
+        elf = self.build("MEASURE", obs[:1], call)
+        sym = self._symbols(elf)
+        log = self.dir / "exec.log"
+        out = self.qemu(elf, ["-singlestep", "-d", "exec,nochain", "-D", str(log)])
+        begin, end = sym["hsnn_marker_begin"], sym["hsnn_marker_end"]
+        pcs = re.findall(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/", log.read_text(), flags=re.M)
+        pcs = [int(p, 16) for p in pcs]
+        try:
+            i0 = pcs.index(begin)
+            i1 = pcs.index(end, i0)
+        except ValueError:
+            raise HypersnnError(f"{self.target}: the execution log has no marker calls") from None
+        # between entering hsnn_marker_begin and entering hsnn_marker_end: the marker's own
+        # body and return, the call itself and its return; measure the markers alone once
+        overhead = self._marker_overhead(pcs, i0, sym)
+        stack = int(out.split()[1], 16)
+        log.unlink()
+        return {"instructions": i1 - i0 - overhead, "stack_bytes": stack}
+
+    @staticmethod
+    def _marker_overhead(pcs: list[int], i0: int, sym: dict[str, int]) -> int:
+        # instructions executed inside hsnn_marker_begin (from its entry up to the return)
+        # plus the call of hsnn_marker_end: both belong to the harness, not to the model
+        begin = sym["hsnn_marker_begin"]
+        k = i0
+        while k < len(pcs) and begin <= pcs[k] < begin + 8:
+            k += 1
+        return (k - i0) + 1  # the marker's body, and the branch into hsnn_marker_end
+
+    def sizes(self, obs: np.ndarray) -> dict:
+        """Flash (text + rodata + data) and static RAM (data + bss) the model adds."""
+        def size(elf):
+            out = _run([_tool("arm-none-eabi-size"), "-A", str(elf)], "arm-none-eabi-size").stdout
+            sec = {p[0]: int(p[1]) for p in (l.split() for l in out.splitlines()) if len(p) >= 2 and p[1].isdigit()}
+            flash = sec.get(".text", 0) + sec.get(".isr_vector", 0) + sec.get(".data", 0) + sec.get(".ARM.exidx", 0)
+            return flash, sec.get(".data", 0) + sec.get(".bss", 0)
+
+        f1, r1 = size(self.build("SIZE", obs[:1]))
+        f0, r0 = size(self.build("BASE", obs[:1]))
+        return {"flash_bytes": f1 - f0, "ram_bytes": r1 - r0}
+
+
+def observations(model, kind: str, episodes_steps: int = 500, random_count: int = 10_000, seed: int = 0,
+                 env_id: str | None = None) -> np.ndarray:
+    from .rollout import run_episodes
+    from .verify import edge_observations, random_observations
+
+    if kind == "random":
+        return random_observations(model, np.random.default_rng(seed), random_count)
+    if kind == "edge":
+        return edge_observations(model, np.random.default_rng(seed))
+    if kind == "trace":
+        seen: list[np.ndarray] = []
+        run_episodes(model.act_batch, env_id, 1, seed, episodes_steps, on_step=lambda o, a: seen.append(o))
+        return np.concatenate(seen)[:episodes_steps]
+    raise HypersnnError(f"--inputs {kind!r}: expected trace, random or edge")
+
+
+def run_mcu(path: str, target: str, inputs: list[str], opt: str = "-Os", random_count: int = 10_000,
+            seed: int = 0) -> dict:
+    from .checkpoint import build_model, read
+    from .codegen import default_name
+
+    ck = read(path)
+    model = build_model(ck)
+    fw = Firmware(model, default_name(path), target, opt)
+    t0 = time.perf_counter()
+    result = {"model": str(path), "target": target, "opt": opt, "config": ck["config"], "task": ck["task"]}
+    checks = {}
+    for kind in inputs:
+        obs = observations(model, kind, random_count=random_count, seed=seed, env_id=ck["task"])
+        checks[kind] = fw.check(obs)
+    result["inputs"] = {k: v["inputs"] for k, v in checks.items()}
+    result["mismatches"] = sum(v["mismatches"] for v in checks.values())
+    result["mismatched_fields"] = sorted({f for v in checks.values() for f in v["fields"]})
+    probe = observations(model, "trace", episodes_steps=1, env_id=ck["task"], seed=seed)
+    result.update(fw.sizes(probe))
+    m = fw.instructions(probe, "act")
+    result["instructions_per_inference"] = m["instructions"]
+    result["stack_bytes"] = m["stack_bytes"]
+    if model.kind == "integer":
+        q = fw.instructions(probe, "act_q")
+        result["instructions_per_inference_q"] = q["instructions"]
+        result["stack_bytes"] = max(result["stack_bytes"], q["stack_bytes"])
+    result["wall_time_s"] = round(time.perf_counter() - t0, 2)
+    return result

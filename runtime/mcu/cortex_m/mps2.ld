@@ -1,0 +1,3 @@
+/* QEMU mps2-an385 / mps2-an386: 4 MB flash at 0x00000000, 4 MB RAM at 0x20000000. */
+MEMORY { FLASH (rx) : ORIGIN = 0x00000000, LENGTH = 4M  RAM (rwx) : ORIGIN = 0x20000000, LENGTH = 4M }
+INCLUDE sections.ld
