@@ -125,6 +125,13 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
                       scale=c_list([c_float(s) for s in q.scale], per_line=8))
     views = []
     previous = "xq"
+    lives = model.live_neurons()
+
+    def partial(i):  # the live neurons of hidden layer i, or None when all are live
+        if i < 0 or len(lives[i]) == model.hidden[i].n_out:
+            return None
+        return [int(v) for v in lives[i]] or [0]  # C has no empty arrays: compute one neuron for nothing
+
     for i, layer in enumerate(model.hidden):
         acc = layer.acc_ctype
         acc_max, suffix = _ACC_MAX[acc]
@@ -140,7 +147,8 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
             weight=c_rows(layer.weight), itype=layer.initial_ctype,
             init=c_list([c_int(v) for v in layer.initial_current]),
             threshold=c_list([c_int(v) for v in layer.step_threshold]),
-            input=previous, output=f"s{i}"))
+            input=previous, output=f"s{i}", live_out=partial(i),
+            live_in=partial(i - 1) if layer.input_kind == "spikes" else None))
         previous = f"s{i}"
     out = model.output
     if isinstance(out, HammingClassifier):
@@ -161,7 +169,7 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
                           wtype=out.weight_ctype, acc=acc, acc_max=acc_max, bound_suffix=suffix,
                           current_bound=out.current_bound(), weight=c_rows(out.weight),
                           itype=out.initial_ctype, init=c_list([c_int(v) for v in out.initial_current]),
-                          input=previous))
+                          input=previous, live_in=partial(len(model.hidden) - 1)))
     else:  # pragma: no cover - the checkpoint validator admits no other output
         raise HypersnnError(f"unsupported output layer {type(out).__name__}")
     return input_view, views
@@ -207,6 +215,9 @@ def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dic
                T=model.T, n_inputs=model.n_inputs, n_actions=model.n_actions,
                input_ctype=model.quantizer.ctype, trace_fields=model.trace_fields(),
                layers=[input_view, *views], input_layer=input_view, network_layers=views,
+               max_active=max([l.T * l.n_in for l in model.hidden if l.input_kind == "spikes"]
+                              + ([model.output.T * model.output.n_in] if isinstance(model.output, IntegerReadout)
+                                 else []) + [1]),
                spiking_layers=[v for v in views if v.get("kind") == "spiking"])
     header = env.get_template("model.h.j2").render(ctx)
     header = re.sub(r"\n{3,}", "\n\n", header)

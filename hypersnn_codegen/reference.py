@@ -104,6 +104,24 @@ class IntegerModel:
         xq = self.quantizer.forward(np.atleast_2d(obs), None if tally is None else tally[0])
         return self.trace_q_batch(xq, tally)
 
+    def live_neurons(self) -> list[np.ndarray]:
+        """Per hidden layer, the neurons whose spikes can reach the action: for the last
+        layer those with a kept HDC position (or a nonzero readout weight), for earlier
+        layers those with a nonzero weight into a live neuron of the next. The C's action
+        entries compute only these; the trace entries compute every neuron."""
+        out = self.output
+        last = self.hidden[-1]
+        if isinstance(out, HammingClassifier):
+            live = np.zeros(last.n_out, dtype=bool)
+            live[out.positions % last.n_out] = True
+        else:
+            live = (out.weight != 0).any(axis=0)
+        lives = [live]
+        for layer in reversed(self.hidden[1:]):
+            live = (layer.weight[lives[0]] != 0).any(axis=0)
+            lives.insert(0, live)
+        return [np.flatnonzero(l).astype(np.int64) for l in lives]
+
     def activity(self, tr: dict[str, np.ndarray]) -> list[dict]:
         """Per entry of `layers`: its mean activity per inference over a trace batch (the
         spikes entering it and the resets it performs), for the cost report."""

@@ -172,3 +172,14 @@ def test_exported_directory_compiles_alone(tmp_path, example_model_path, gcc):
                    " return snn8_hdc_act(o) < SNN8_HDC_N_ACTIONS ? 0 : 1; }\n")
     assert subprocess.run([gcc, "-std=c99", *STRICT, "-I", str(out), str(src), "-o", str(tmp_path / "m")]).returncode == 0
     assert subprocess.run([str(tmp_path / "m")]).returncode == 0
+
+
+def test_action_entries_skip_neurons_that_cannot_reach_the_action(example_model_path):
+    """CartPole's HDC keeps one position, so one of the ten neurons can change the action:
+    the action entries compute only it (the trace entries compute all ten; every C test
+    above checks both against the reference)."""
+    m = hypersnn_codegen.load(example_model_path)
+    live = m.live_neurons()
+    assert len(live) == 1 and live[0].tolist() == [int(m.output.positions[0]) % 10]
+    header = render(m, "pole")["pole.h"]
+    assert "pole_l0_live[1]" in header
