@@ -196,12 +196,13 @@ def _render_float(env: jinja2.Environment, model: FloatModel, name: str, source:
                n_inputs=model.n_inputs, n_actions=model.n_actions, trace_fields=model.trace_fields(),
                layers=views, last_output=previous)
     header = env.get_template("float_model.h.j2").render(ctx)
-    return {f"{name}.h": re.sub(r"\n{3,}", "\n\n", header)}
+    runtime = (runtime_dir() / RUNTIME_HEADER).read_text()
+    return {f"{name}.h": re.sub(r"\n{3,}", "\n\n", header), RUNTIME_HEADER: runtime}
 
 
 def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dict[str, str]:
-    """{file name: text} for the exported directory: NAME.h (and for integer models the
-    runtime header it includes)."""
+    """{file name: text} for the exported directory: NAME.h and the runtime header it
+    includes."""
     check_name(name)
     env = _environment()
     if isinstance(model, FloatModel):

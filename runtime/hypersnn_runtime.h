@@ -10,7 +10,37 @@
 
 #include <stdint.h>
 
-#define HYPERSNN_RUNTIME_VERSION 1
+#define HYPERSNN_RUNTIME_VERSION 2
+
+/*
+ * Constant tables stay in flash. On AVR, where flash and RAM are separate address spaces,
+ * a `static const` table would be copied to RAM at start-up: the generated tables carry
+ * HSNN_FLASH (PROGMEM) and are read through HSNN_RD_* (pgm_read_*). Everywhere else both
+ * are no-ops, so the code is what it would be without them.
+ */
+#if defined(__AVR__)
+#include <avr/pgmspace.h>
+#define HSNN_FLASH PROGMEM
+#define HSNN_RD_I8(x) ((int8_t)pgm_read_byte(&(x)))
+#define HSNN_RD_U8(x) ((uint8_t)pgm_read_byte(&(x)))
+#define HSNN_RD_I16(x) ((int16_t)pgm_read_word(&(x)))
+#define HSNN_RD_U16(x) ((uint16_t)pgm_read_word(&(x)))
+#define HSNN_RD_I32(x) ((int32_t)pgm_read_dword(&(x)))
+#define HSNN_RD_U32(x) ((uint32_t)pgm_read_dword(&(x)))
+#define HSNN_RD_I64(x) ((int64_t)(((uint64_t)pgm_read_dword((const uint32_t *)&(x) + 1) << 32) | \
+                                  (uint64_t)pgm_read_dword((const uint32_t *)&(x))))
+#define HSNN_RD_F32(x) pgm_read_float(&(x))
+#else
+#define HSNN_FLASH
+#define HSNN_RD_I8(x) (x)
+#define HSNN_RD_U8(x) (x)
+#define HSNN_RD_I16(x) (x)
+#define HSNN_RD_U16(x) (x)
+#define HSNN_RD_I32(x) (x)
+#define HSNN_RD_U32(x) (x)
+#define HSNN_RD_I64(x) (x)
+#define HSNN_RD_F32(x) (x)
+#endif
 
 /*
  * The single float step of a HyperSNN model (Algorithm 1, step 1), bit-exact with the

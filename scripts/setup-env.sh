@@ -4,14 +4,15 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# tool -> Debian packages: host compilers, and the Cortex-M cross compiler and emulator
-# the MCU tests use (tests/test_mcu.py)
+# tool -> Debian packages: host compilers, and the Cortex-M and AVR cross compilers and
+# the emulator the MCU tests use (tests/test_mcu.py)
 declare -A packages=(
   [gcc]="gcc libc6-dev" [g++]="g++" [clang]="clang"
   [arm-none-eabi-gcc]="gcc-arm-none-eabi libnewlib-arm-none-eabi" [qemu-system-arm]="qemu-system-arm"
+  [avr-gcc]="gcc-avr avr-libc"
 )
 need=()
-for tool in gcc g++ clang arm-none-eabi-gcc qemu-system-arm; do
+for tool in gcc g++ clang arm-none-eabi-gcc qemu-system-arm avr-gcc; do
   command -v "$tool" >/dev/null 2>&1 || need+=(${packages[$tool]})
 done
 if [ ${#need[@]} -gt 0 ]; then

@@ -71,3 +71,40 @@ def test_instruction_count_of_nothing_is_zero():
     o = np.array([[0.01, -0.02, 0.03, 0.1]], dtype=np.float32)
     assert fw.instructions(o, "none") == {"instructions": 0, "stack_bytes": 0}
     assert fw.instructions(o, "act_q")["instructions"] < fw.instructions(o, "act")["instructions"]
+
+
+@pytest.mark.parametrize("opt", ["-Os", "-O2"])
+def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
+    """avr-gcc (8-bit, 16-bit int): warning-free under -Werror, and no table copied to RAM
+    (HSNN_FLASH puts them in program memory, HSNN_RD_* reads them from there)."""
+    import subprocess
+
+    import hypersnn_codegen
+    from hypersnn_codegen.codegen import render, write_files
+
+    if shutil.which("avr-gcc") is None:
+        pytest.fail("avr-gcc is required (bash scripts/setup-env.sh installs it)")
+    paths = [*MODELS, ROOT / "examples/acrobot/snn32-hdc.pt", ROOT / "examples/lunarlander/snn32-T4.pt"]
+    for k, path in enumerate(paths):
+        name = f"m{k}"
+        d = tmp_path / name
+        write_files(render(hypersnn_codegen.load(path), name), d)
+        (d / "t.c").write_text(f'#include "{name}.h"\nint use(const float *o);\n'
+                               f"int use(const float *o) {{ return {name}_act(o); }}\n"
+                               f"int main(void) {{ static float o[{name.upper()}_N_INPUTS]; return use(o); }}\n")
+        elf = d / "t.elf"
+        r = subprocess.run(["avr-gcc", "-mmcu=atmega328p", "-std=c99", opt, "-Wall", "-Wextra", "-Wpedantic",
+                            "-Werror", "-I", str(d), str(d / "t.c"), "-o", str(elf)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        sizes = subprocess.run(["avr-size", "-A", str(elf)], capture_output=True, text=True).stdout
+        data = [int(line.split()[1]) for line in sizes.splitlines() if line.startswith(".data ")]
+        assert data in ([], [0]), sizes  # nothing initialised in RAM: the tables stay in flash
+
+
+@pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m3", "cortex-m4f"])
+def test_header_compiles_on_arm_at_o2(target):
+    import hypersnn_codegen
+
+    o = np.zeros((1, 4), dtype=np.float32)
+    for path in (MODELS[0], MODELS[2]):
+        Firmware(hypersnn_codegen.load(path), "m", target, opt="-O2").build("SIZE", o)
