@@ -309,14 +309,15 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--quiet", action="store_true", help="no progress bar")
     mp.set_defaults(func=cmd_mpc)
 
-    mc = sub.add_parser("mcu", help="build the C for Cortex-M, run it under QEMU, check it bit-exact, measure it",
+    mc = sub.add_parser("mcu", help="build the C for Cortex-M/AVR, run it emulated, check it bit-exact, measure it",
                         description="Build a test firmware around each MODEL's exported header for each target, "
                                     "run it under QEMU with semihosting, compare every action and trace value "
                                     "with the reference, and measure flash, static RAM, stack and instructions "
                                     "per action. Exit 1 on any mismatch.")
     mc.add_argument("models", nargs="+", metavar="MODEL", help="checkpoints (.pt)")
     mc.add_argument("--target", default="cortex-m0plus,cortex-m4f",
-                    help="comma-separated: cortex-m0plus, cortex-m3, cortex-m4f (default cortex-m0plus,cortex-m4f)")
+                    help="comma-separated: cortex-m0plus, cortex-m3, cortex-m4f, avr (ATmega2560 under simavr; "
+                         "reports CPU cycles) (default cortex-m0plus,cortex-m4f)")
     mc.add_argument("--inputs", default="trace,random,edge",
                     help="comma-separated: trace (a recorded 500-step episode), random, edge (default: all)")
     mc.add_argument("--random", type=_positive, default=10_000, help="random inputs (default 10000)")

@@ -1,7 +1,8 @@
 """`mcu`: the exported C built for microcontroller instruction sets and run under emulation.
 
 Cortex-M0+ (QEMU microbit, an ARMv6-M core), Cortex-M3 (mps2-an385) and Cortex-M4F
-(mps2-an386), with semihosting. For each model and target a test firmware (harness
+(mps2-an386), with semihosting; AVR (ATmega2560 under simavr, output on USART0, CPU
+cycles from Timer1). For each model and target a test firmware (harness
 template `mcu_harness.c.j2`, startup and linker scripts in `runtime/mcu/`) runs the
 model's trace, act and act_q entries on every input and prints the flattened trace, which
 is compared with the Python reference, value for value. Separate builds measure the
@@ -32,7 +33,10 @@ TARGETS = {
                   "ld": "mps2.ld", "batch": 20000},
     "cortex-m4f": {"cflags": ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"],
                    "machine": "mps2-an386", "ld": "mps2.ld", "batch": 20000},
+    # 8-bit AVR, int is 16 bits: the ATmega2560 (256 KB flash, 8 KB RAM) under simavr
+    "avr": {"cflags": ["-mmcu=atmega2560"], "mcu": "atmega2560", "batch": 1000},
 }
+ANSI = re.compile(r"\x1b\[[0-9;]*m")
 CC = "arm-none-eabi-gcc"
 QEMU = "qemu-system-arm"
 WARNINGS = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
@@ -72,10 +76,9 @@ class Firmware:
         self.dir = Path(workdir or self._tmp.name)
         write_files(render(model, name), self.dir)
         fields = model.trace_fields()
-        width = sum(f.size for f in fields) + 2
         harness = _environment().get_template("mcu_harness.c.j2").render(
             name=name, NAME=name.upper(), trace_fields=fields, integer=model.kind == "integer",
-            line_len=17 * width + 4)
+            )
         (self.dir / "harness.c").write_text(harness)
         self.runtime = runtime_dir() / "mcu" / "cortex_m"
         self.fields = fields
@@ -86,7 +89,7 @@ class Firmware:
         (self.dir / "hsnn_inputs.h").write_text(
             "#include <stdint.h>\n"
             f"#define HSNN_N_INPUTS {bits.shape[0]}u\n"
-            f"static const uint32_t hsnn_inputs[{bits.shape[0]}][{bits.shape[1]}] = {{\n{rows}\n}};\n")
+            f"static const uint32_t hsnn_inputs[{bits.shape[0]}][{bits.shape[1]}] HSNN_FLASH = {{\n{rows}\n}};\n")
 
     def build(self, mode: str, obs: np.ndarray, call: str | None = None) -> Path:
         self._inputs(obs)
@@ -94,20 +97,34 @@ class Firmware:
         defs = [f"-DHSNN_MODE_{mode}"]
         if call:
             defs.append(f"-DHSNN_MEASURED_CALL={call}")
-        cmd = [_tool(CC), "-std=c99", self.opt, *WARNINGS, *self.spec["cflags"], "-ffunction-sections",
-               "-fdata-sections", "-ffreestanding", "-nostdlib", "-nostartfiles", *defs, "-I", str(self.dir),
-               "-T", self.spec["ld"], "-L", str(self.runtime), str(self.runtime / "startup.c"),
-               str(self.dir / "harness.c"), "-lgcc", "-Wl,--gc-sections", "-o", str(elf)]
-        _run(cmd, f"{CC} ({self.target}, {mode.lower()})")
+        common = ["-std=c99", self.opt, *WARNINGS, *self.spec["cflags"], "-ffunction-sections", "-fdata-sections",
+                  *defs, "-I", str(self.dir)]
+        if self.target == "avr":
+            cmd = [_tool("avr-gcc"), *common, str(self.dir / "harness.c"), "-Wl,--gc-sections", "-o", str(elf)]
+            _run(cmd, f"avr-gcc ({mode.lower()})")
+        else:
+            cmd = [_tool(CC), *common, "-ffreestanding", "-nostdlib", "-nostartfiles", "-T", self.spec["ld"],
+                   "-L", str(self.runtime), str(self.runtime / "startup.c"), str(self.dir / "harness.c"), "-lgcc",
+                   "-Wl,--gc-sections", "-o", str(elf)]
+            _run(cmd, f"{CC} ({self.target}, {mode.lower()})")
         return elf
 
-    def qemu(self, elf: Path, extra: list[str] | None = None, timeout: float = 600) -> str:
-        cmd = [_tool(QEMU), "-M", self.spec["machine"], "-nographic",
-               "-semihosting-config", "enable=on,target=native", *(extra or []), "-kernel", str(elf)]
-        out = _run(cmd, f"{QEMU} -M {self.spec['machine']}", timeout).stderr  # semihosting writes there
-        if "FAULT" in out or not out.rstrip().endswith("END"):
-            raise HypersnnError(f"{self.target}: the firmware did not finish ({out.strip()[-80:]!r})")
-        return out
+    def run(self, elf: Path, extra: list[str] | None = None, timeout: float = 1200) -> list[list[int]]:
+        """Run the firmware; its records (';'-terminated lists of 64-bit hex values)."""
+        if self.target == "avr":
+            cmd = [_tool("simavr"), "-m", self.spec["mcu"], "-f", "16000000", str(elf)]
+            text = _run(cmd, "simavr", timeout).stderr  # simavr prints the UART on stderr
+        else:
+            cmd = [_tool(QEMU), "-M", self.spec["machine"], "-nographic", "-semihosting-config",
+                   "enable=on,target=native", *(extra or []), "-kernel", str(elf)]
+            text = _run(cmd, f"{QEMU} -M {self.spec['machine']}", timeout).stderr  # semihosting writes there
+        text = ANSI.sub("", text).replace("\n", "")
+        if self.target == "avr":
+            text = text.replace(".", "")  # simavr shows each newline as '.'
+        if "FAULT" in text or not text.rstrip().endswith("END;"):
+            raise HypersnnError(f"{self.target}: the firmware did not finish ({text.strip()[-80:]!r})")
+        records = text.rstrip()[:-4].split(";")
+        return [[int(v, 16) for v in r.split()] for r in records if r.strip()]
 
     # ------------------------------------------------------------------ checks
 
@@ -121,11 +138,10 @@ class Firmware:
         batch = self.spec["batch"]
         for start in range(0, len(obs), batch):
             chunk = obs[start:start + batch]
-            out = self.qemu(self.build("CHECK", chunk))
-            lines = out.strip().splitlines()[:-1]
-            if len(lines) != len(chunk):
-                raise HypersnnError(f"{self.target}: expected {len(chunk)} result lines, got {len(lines)}")
-            got = np.array([[int(v, 16) for v in ln.split()] for ln in lines], dtype=np.uint64).view(np.int64)
+            records = self.run(self.build("CHECK", chunk))
+            if len(records) != len(chunk):
+                raise HypersnnError(f"{self.target}: expected {len(chunk)} results, got {len(records)}")
+            got = np.array(records, dtype=np.uint64).view(np.int64)
             ref = as_integers(self.model.trace_batch(chunk), self.fields)
             want = np.concatenate([flatten(ref, self.fields),
                                    np.repeat(ref["action"][:, None], n_entries, axis=1)], axis=1)
@@ -146,44 +162,45 @@ class Firmware:
         return {parts[2]: int(parts[0], 16) & ~1 for parts in (l.split() for l in nm.splitlines()) if len(parts) == 3}
 
     def instructions(self, obs: np.ndarray, entry: str = "act") -> dict:
-        """Instructions executed by one call of the entry (float `act` or integer `act_q`)
-        and the stack it used, on the first observation."""
+        """One call of the entry (float `act`, integer `act_q`, or `none` to calibrate) on the
+        first observation: instructions executed (ARM, from QEMU's single-step execution
+        log, counted between the two marker calls) or CPU cycles (AVR, Timer1), and the
+        stack it used."""
         call = {"act": "hsnn_measure_act(o)", "act_q": "hsnn_measure_act_q(xq)", "none": "0"}[entry]
         elf = self.build("MEASURE", obs[:1], call)
+        if self.target == "avr":
+            r, stack, cycles = self.run(elf)[0]
+            base = 0
+            if entry != "none":  # the timer start/stop around the call
+                base = self.instructions(obs, "none")["cycles"]
+            return {"cycles": cycles - base, "stack_bytes": stack}
         sym = self._symbols(elf)
         log = self.dir / "exec.log"
-        out = self.qemu(elf, ["-singlestep", "-d", "exec,nochain", "-D", str(log)])
+        r, stack, _ = self.run(elf, ["-singlestep", "-d", "exec,nochain", "-D", str(log)])[0]
         begin, end = sym["hsnn_marker_begin"], sym["hsnn_marker_end"]
         pcs = re.findall(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/", log.read_text(), flags=re.M)
         pcs = [int(p, 16) for p in pcs]
+        log.unlink()
         try:
             i0 = pcs.index(begin)
             i1 = pcs.index(end, i0)
         except ValueError:
             raise HypersnnError(f"{self.target}: the execution log has no marker calls") from None
-        # between entering hsnn_marker_begin and entering hsnn_marker_end: the marker's own
-        # body and return, the call itself and its return; measure the markers alone once
-        overhead = self._marker_overhead(pcs, i0, sym)
-        stack = int(out.split()[1], 16)
-        log.unlink()
-        return {"instructions": i1 - i0 - overhead, "stack_bytes": stack}
-
-    @staticmethod
-    def _marker_overhead(pcs: list[int], i0: int, sym: dict[str, int]) -> int:
-        # instructions executed inside hsnn_marker_begin (from its entry up to the return)
-        # plus the call of hsnn_marker_end: both belong to the harness, not to the model
-        begin = sym["hsnn_marker_begin"]
+        # from entering hsnn_marker_begin to entering hsnn_marker_end, less the marker's own
+        # body and the branch into the second marker (so that `none` counts 0)
         k = i0
         while k < len(pcs) and begin <= pcs[k] < begin + 8:
             k += 1
-        return (k - i0) + 1  # the marker's body, and the branch into hsnn_marker_end
+        return {"instructions": i1 - k - 1, "stack_bytes": stack}
 
     def sizes(self, obs: np.ndarray) -> dict:
         """Flash (text + rodata + data) and static RAM (data + bss) the model adds."""
+        tool = "avr-size" if self.target == "avr" else "arm-none-eabi-size"
+
         def size(elf):
-            out = _run([_tool("arm-none-eabi-size"), "-A", str(elf)], "arm-none-eabi-size").stdout
+            out = _run([_tool(tool), "-A", str(elf)], tool).stdout
             sec = {p[0]: int(p[1]) for p in (l.split() for l in out.splitlines()) if len(p) >= 2 and p[1].isdigit()}
-            flash = sec.get(".text", 0) + sec.get(".isr_vector", 0) + sec.get(".data", 0) + sec.get(".ARM.exidx", 0)
+            flash = sum(sec.get(k, 0) for k in (".text", ".isr_vector", ".data", ".ARM.exidx"))
             return flash, sec.get(".data", 0) + sec.get(".bss", 0)
 
         f1, r1 = size(self.build("SIZE", obs[:1]))
@@ -226,12 +243,15 @@ def run_mcu(path: str, target: str, inputs: list[str], opt: str = "-Os", random_
     result["mismatched_fields"] = sorted({f for v in checks.values() for f in v["fields"]})
     probe = observations(model, "trace", episodes_steps=1, env_id=ck["task"], seed=seed)
     result.update(fw.sizes(probe))
+    # AVR: CPU cycles (simavr has no instruction trace we count); Cortex-M: instructions
+    unit = "cycles" if target == "avr" else "instructions"
     m = fw.instructions(probe, "act")
-    result["instructions_per_inference"] = m["instructions"]
+    result["instructions_per_inference"] = m[unit]
+    result["unit"] = unit
     result["stack_bytes"] = m["stack_bytes"]
     if model.kind == "integer":
         q = fw.instructions(probe, "act_q")
-        result["instructions_per_inference_q"] = q["instructions"]
+        result["instructions_per_inference_q"] = q[unit]
         result["stack_bytes"] = max(result["stack_bytes"], q["stack_bytes"])
     result["wall_time_s"] = round(time.perf_counter() - t0, 2)
     return result

@@ -108,3 +108,17 @@ def test_header_compiles_on_arm_at_o2(target):
     o = np.zeros((1, 4), dtype=np.float32)
     for path in (MODELS[0], MODELS[2]):
         Firmware(hypersnn_codegen.load(path), "m", target, opt="-O2").build("SIZE", o)
+
+
+def test_shipped_models_bit_exact_on_avr(tmp_path):
+    """8-bit AVR (ATmega2560 under simavr, int is 16 bits, tables in flash): CartPole and
+    LunarLander on a recorded 500-step episode. (The UART output of whole traces makes
+    10,000 random inputs slow on the simulated AVR; the Cortex-M tests cover those.)"""
+    if shutil.which("simavr") is None or shutil.which("avr-gcc") is None:
+        pytest.fail("avr-gcc and simavr are required (bash scripts/setup-env.sh installs them)")
+    out = tmp_path / "avr.json"
+    r = run_cli("mcu", MODELS[0], MODELS[1], "--target", "avr", "--inputs", "trace", "--json", out)
+    assert r.returncode == 0, r.stderr + r.stdout
+    for res in json.loads(out.read_text())["results"]:
+        assert res["mismatches"] == 0 and res["inputs"] == {"trace": 500}
+        assert res["unit"] == "cycles" and res["instructions_per_inference"] > res["instructions_per_inference_q"] > 0
