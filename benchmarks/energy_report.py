@@ -24,26 +24,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from shipped import HEADLINE_STEMS, TASK_DIRS, models_of  # noqa: E402
 
 from hypersnn_codegen.report import PAPER_HEADLINE, PAPER_SIZE_KB, PAPER_TOTAL_PJ, fmt_pj  # noqa: E402
 
-TASK_DIRS = {"CartPole-v1": "cartpole", "Acrobot-v1": "acrobot", "MountainCar-v0": "mountaincar",
-             "LunarLander-v3": "lunarlander"}
-ORDER = ("mlp-fp32", "snn32", "snn8", "snn32-hdc", "snn8-hdc")
-OURS_HEADLINE = {"CartPole-v1": ["snn8-hdc"], "Acrobot-v1": ["snn8-hdc"], "MountainCar-v0": ["snn8-hdc"],
-                 "LunarLander-v3": ["snn8-T4", "snn8-hdc-T4"]}
 EPISODES = 100
-
-
-def models_of(task: str) -> list[str]:
-    d = ROOT / "examples" / TASK_DIRS[task]
-
-    def key(p: Path):
-        stem = p.stem
-        base, _, t = stem.partition("-T")
-        return (ORDER.index(base) if base in ORDER else len(ORDER), int(t or 1))
-
-    return [str(p.relative_to(ROOT)) for p in sorted(d.glob("*.pt"), key=key)]
 
 
 def run(args: list[str]) -> str:
@@ -64,7 +51,7 @@ def headline(results: dict[str, dict]) -> list[str]:
         paper_cfg = PAPER_HEADLINE[task]
         paper = PAPER_TOTAL_PJ[task]
         for m in data["models"]:
-            if m["label"] not in OURS_HEADLINE[task]:
+            if m["label"] not in HEADLINE_STEMS[task]:
                 continue
             p = paper.get(m["label"], paper[paper_cfg])
             rows.append(
@@ -80,7 +67,7 @@ def sizes(results: dict[str, dict]) -> list[str]:
             "|---|---|---|---|---|---|---|"]
     for task, data in results.items():
         for m in data["models"]:
-            if m["label"] in OURS_HEADLINE[task] or m["config"] == "mlp-fp32":
+            if m["label"] in HEADLINE_STEMS[task] or m["config"] == "mlp-fp32":
                 rows.append(f"| {task} | {m['label']} | {m['structure']} | {m['param_bytes']} | "
                             f"{m['param_bytes'] / 1024:.3f} | "
                             f"{f'{PAPER_SIZE_KB[task]} KB' if m['label'] == PAPER_HEADLINE[task] else '-'} | "

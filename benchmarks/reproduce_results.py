@@ -32,9 +32,9 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "out"
 RESULTS = ROOT / "benchmarks" / "results"
 CLI = [sys.executable, "-m", "hypersnn_codegen"]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from shipped import TASK_DIRS  # noqa: E402
 
-TASK_DIRS = {"CartPole-v1": "cartpole", "Acrobot-v1": "acrobot", "MountainCar-v0": "mountaincar",
-             "LunarLander-v3": "lunarlander"}
 CONFIG_LABELS = {"mlp-fp32": "MLP (baseline, FP32)", "snn32": "32-bit input + 32-bit SNN",
                  "snn8": "8-bit input + 8-bit SNN", "snn32-hdc": "32-bit input + 32-bit SNN + HDC",
                  "snn8-hdc": "8-bit input + 8-bit SNN + HDC"}

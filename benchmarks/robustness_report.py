@@ -30,12 +30,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
-TASK_DIRS = {"CartPole-v1": "cartpole", "Acrobot-v1": "acrobot", "MountainCar-v0": "mountaincar",
-             "LunarLander-v3": "lunarlander"}
-ORDER = ("mlp-fp32", "snn32", "snn8", "snn32-hdc", "snn8-hdc")
-HEADLINE = {"CartPole-v1": ["snn8-hdc"], "Acrobot-v1": ["snn8-hdc"], "MountainCar-v0": ["snn8-hdc"],
-            "LunarLander-v3": ["snn8-T4", "snn8-hdc-T4"]}
+from shipped import HEADLINE_STEMS, TASK_DIRS, models_of  # noqa: E402
+
 PAPER_CLAIM = {
     "CartPole-v1": "quantized models +9.5% on average over noise types and levels",
     "Acrobot-v1": "quantized models with HDC +5.54% on average over noise types",
@@ -43,16 +41,6 @@ PAPER_CLAIM = {
     "LunarLander-v3": "8-bit T=4 SNN 1.824x the baseline on average over all noise scenarios",
 }
 MPC_RUNS = [("gaussian:0.08", "1..8"), ("gaussian:0.3", "0..8")]
-
-
-def models_of(task: str) -> list[str]:
-    d = ROOT / "examples" / TASK_DIRS[task]
-
-    def key(p: Path):
-        base, _, t = p.stem.partition("-T")
-        return (ORDER.index(base) if base in ORDER else len(ORDER), int(t or 1))
-
-    return [str(p.relative_to(ROOT)) for p in sorted(d.glob("*.pt"), key=key)]
 
 
 def run(args: list[str]) -> tuple[str, float]:
@@ -83,7 +71,7 @@ def task_section(task: str, data: dict, cmd: str) -> list[str]:
     for r in rows:
         per = [f"{100 * r['by_noise'][k]['vs_baseline']:+.1f}%" for k in kinds]
         ratio = r.get("ratio_to_baseline")
-        bold = "**" if stem(r["model"]) in HEADLINE[task] else ""
+        bold = "**" if stem(r["model"]) in HEADLINE_STEMS[task] else ""
         out.append(f"| {bold}{stem(r['model'])}{bold} | {r['mean_reward']:.2f} | " + " | ".join(per)
                    + f" | {100 * r['vs_baseline_mean_over_noise']:+.1f}% | "
                    + ("-" if ratio is None else f"{ratio:.3f}x") + " |")
@@ -119,7 +107,7 @@ def write_docs() -> None:
                      f"{steps:,} | {data['jobs']} | {wall:.0f} s | {steps / wall:,.0f} |")
         sections += task_section(task, data, "hypersnn-codegen " + " ".join(shlex.quote(x) for x in sweep_args(task)))
         for r in data["summary"]:
-            if stem(r["model"]) in HEADLINE[task]:
+            if stem(r["model"]) in HEADLINE_STEMS[task]:
                 headline.append(f"| {task} | {stem(r['model'])} | {r['mean_reward']:.2f} | "
                                 f"{r['vs_baseline']:+.1%} | {r['vs_baseline_mean_over_noise']:+.1%} | "
                                 f"{'yes' if r['vs_baseline'] >= 0 else 'no'} |")

@@ -23,14 +23,17 @@ class _Parser(argparse.ArgumentParser):
         raise HypersnnError(f"{self.prog}: {message}")
 
 
-def _write_json(path: str, data: dict) -> None:
+def _write_text(path: str, text: str) -> None:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
     with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=2, sort_keys=True)
-        fh.write("\n")
+        fh.write(text)
     os.replace(tmp, p)
+
+
+def _write_json(path: str, data: dict) -> None:
+    _write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 def _positive(text: str) -> int:
@@ -92,15 +95,6 @@ def cmd_evaluate(a) -> int:
     if a.json:
         _write_json(a.json, {"results": results})
     return 0
-
-
-def _write_text(path: str, text: str) -> None:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, p)
 
 
 def cmd_report(a) -> int:
