@@ -34,7 +34,8 @@ TARGETS = {
     "cortex-m4f": {"cflags": ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"],
                    "machine": "mps2-an386", "ld": "mps2.ld", "batch": 20000},
     # 8-bit AVR, int is 16 bits: the ATmega2560 (256 KB flash, 8 KB RAM) under simavr
-    "avr": {"cflags": ["-mmcu=atmega2560"], "mcu": "atmega2560", "batch": 1000},
+    # simulated UART: the check sends one digest per trace field (HSNN_DIGEST), not every value
+    "avr": {"cflags": ["-mmcu=atmega2560"], "mcu": "atmega2560", "batch": 1000, "digest": True},
 }
 ANSI = re.compile(r"\x1b\[[0-9;]*m")
 CC = "arm-none-eabi-gcc"
@@ -72,6 +73,7 @@ class Firmware:
             raise HypersnnError(f"--target {target!r}: expected one of {', '.join(TARGETS)}")
         self.model, self.name, self.target, self.opt = model, name, target, opt
         self.spec = TARGETS[target]
+        self.digest = bool(self.spec.get("digest"))
         self._tmp = tempfile.TemporaryDirectory(prefix="hsnn-mcu-") if workdir is None else None
         self.dir = Path(workdir or self._tmp.name)
         write_files(render(model, name), self.dir)
@@ -95,6 +97,8 @@ class Firmware:
         self._inputs(obs)
         elf = self.dir / f"{mode.lower()}.elf"
         defs = [f"-DHSNN_MODE_{mode}"]
+        if mode == "CHECK" and self.digest:
+            defs.append("-DHSNN_DIGEST")
         if call:
             defs.append(f"-DHSNN_MEASURED_CALL={call}")
         common = ["-std=c99", self.opt, *WARNINGS, *self.spec["cflags"], "-ffunction-sections", "-fdata-sections",
@@ -129,7 +133,10 @@ class Firmware:
     # ------------------------------------------------------------------ checks
 
     def check(self, obs: np.ndarray) -> dict:
-        """Run the trace, act and act_q entries on every observation; count mismatches."""
+        """Run the trace, act and act_q entries on every observation; count mismatches.
+
+        Every trace value is compared, or, where the target sends digests (AVR), the
+        32-bit FNV-1a digest of each trace field's values; the actions always as values."""
         from .verify import as_integers, flatten
 
         integer = self.model.kind == "integer"
@@ -143,16 +150,21 @@ class Firmware:
                 raise HypersnnError(f"{self.target}: expected {len(chunk)} results, got {len(records)}")
             got = np.array(records, dtype=np.uint64).view(np.int64)
             ref = as_integers(self.model.trace_batch(chunk), self.fields)
-            want = np.concatenate([flatten(ref, self.fields),
-                                   np.repeat(ref["action"][:, None], n_entries, axis=1)], axis=1)
+            values = field_digests(ref, self.fields) if self.digest else flatten(ref, self.fields)
+            want = np.concatenate([values, np.repeat(ref["action"][:, None], n_entries, axis=1)], axis=1)
+            if got.shape != want.shape:
+                raise HypersnnError(f"{self.target}: records of {got.shape[1]} values, expected {want.shape[1]}")
             bad = (got != want).any(axis=1)
             mismatches += int(bad.sum())
             if bad.any():
                 pos = 0
                 for f in self.fields:
-                    if (got[:, pos:pos + f.size] != want[:, pos:pos + f.size]).any():
+                    width = 1 if self.digest else f.size
+                    if (got[:, pos:pos + width] != want[:, pos:pos + width]).any():
                         fields_bad.add(f.name)
-                    pos += f.size
+                    pos += width
+                if (got[:, pos:] != want[:, pos:]).any():
+                    fields_bad.add("act")
         return {"inputs": int(len(obs)), "mismatches": mismatches, "fields": sorted(fields_bad)}
 
     # ------------------------------------------------------------------ measurements
@@ -206,6 +218,22 @@ class Firmware:
         f1, r1 = size(self.build("SIZE", obs[:1]))
         f0, r0 = size(self.build("BASE", obs[:1]))
         return {"flash_bytes": f1 - f0, "ram_bytes": r1 - r0}
+
+
+def field_digests(trace: dict[str, np.ndarray], fields) -> np.ndarray:
+    """[N, fields] the harness's HSNN_DIGEST: per trace field, FNV-1a over 32-bit words
+    of its values, each value as an int64 (low word, then high word)."""
+    n = trace[fields[0].name].shape[0]
+    out = np.empty((n, len(fields)), dtype=np.int64)
+    prime = np.uint32(16777619)
+    for k, f in enumerate(fields):
+        vals = np.asarray(trace[f.name]).reshape(n, -1).astype(np.int64).view(np.uint64)
+        h = np.full(n, 2166136261, dtype=np.uint32)
+        for c in range(vals.shape[1]):
+            h = (h ^ (vals[:, c] & np.uint64(0xFFFFFFFF)).astype(np.uint32)) * prime
+            h = (h ^ (vals[:, c] >> np.uint64(32)).astype(np.uint32)) * prime
+        out[:, k] = h.astype(np.int64)
+    return out
 
 
 def observations(model, kind: str, episodes_steps: int = 500, random_count: int = 10_000, seed: int = 0,

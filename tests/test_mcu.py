@@ -48,12 +48,14 @@ def test_random_models_bit_exact_on_target(target):
         assert fw.check(obs)["mismatches"] == 0
 
 
-def test_a_changed_weight_is_caught_on_target():
+@pytest.mark.parametrize("target", ["cortex-m4f", "avr"])
+def test_a_changed_weight_is_caught_on_target(target):
+    """Also through the AVR's per-field digests."""
     from hypersnn_codegen.reference import IntegerModel
 
     model = random_integer_model(np.random.default_rng(3), n_in=3, widths=[6], n_classes=2, T=2,
                                  output="readout")
-    fw = Firmware(model, "rnd", "cortex-m4f")
+    fw = Firmware(model, "rnd", target)
     w = model.hidden[0].weight.copy()
     w[0, 0] += 1 if w[0, 0] < 100 else -1
     from dataclasses import replace
@@ -112,13 +114,14 @@ def test_header_compiles_on_arm_at_o2(target):
 
 def test_shipped_models_bit_exact_on_avr(tmp_path):
     """8-bit AVR (ATmega2560 under simavr, int is 16 bits, tables in flash): CartPole and
-    LunarLander on a recorded 500-step episode. (The UART output of whole traces makes
-    10,000 random inputs slow on the simulated AVR; the Cortex-M tests cover those.)"""
+    LunarLander on a recorded 500-step episode, random and edge inputs (the traces compared
+    through one digest per field)."""
     if shutil.which("simavr") is None or shutil.which("avr-gcc") is None:
         pytest.fail("avr-gcc and simavr are required (bash scripts/setup-env.sh installs them)")
     out = tmp_path / "avr.json"
-    r = run_cli("mcu", MODELS[0], MODELS[1], "--target", "avr", "--inputs", "trace", "--json", out)
+    r = run_cli("mcu", MODELS[0], MODELS[1], "--target", "avr", "--random", "1000", "--json", out)
     assert r.returncode == 0, r.stderr + r.stdout
     for res in json.loads(out.read_text())["results"]:
-        assert res["mismatches"] == 0 and res["inputs"] == {"trace": 500}
+        assert res["mismatches"] == 0 and res["inputs"]["trace"] == 500 and res["inputs"]["random"] == 1000
+        assert res["inputs"]["edge"] > 1000
         assert res["unit"] == "cycles" and res["instructions_per_inference"] > res["instructions_per_inference_q"] > 0
