@@ -106,6 +106,13 @@ def c_rows(matrix, fmt=c_int) -> str:
     return ",\n".join(rows)
 
 
+def _paired_rows(layer) -> str | None:
+    paired = layer.paired
+    if paired is None:
+        return None
+    return c_rows(paired.pack(layer.weight), fmt=lambda v: f"UINT32_C(0x{int(v):08X})")
+
+
 _ACC_MAX = {"int32_t": ("2147483647", "LL"), "int64_t": ("INT64_MAX", "ULL")}
 
 
@@ -148,7 +155,8 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
             init=c_list([c_int(v) for v in layer.initial_current]),
             threshold=c_list([c_int(v) for v in layer.step_threshold]),
             input=previous, output=f"s{i}", live_out=partial(i),
-            live_in=partial(i - 1) if layer.input_kind == "spikes" else None))
+            live_in=partial(i - 1) if layer.input_kind == "spikes" else None,
+            paired=layer.paired, paired_table=_paired_rows(layer)))
         previous = f"s{i}"
     out = model.output
     if isinstance(out, HammingClassifier):
@@ -169,7 +177,8 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
                           wtype=out.weight_ctype, acc=acc, acc_max=acc_max, bound_suffix=suffix,
                           current_bound=out.current_bound(), weight=c_rows(out.weight),
                           itype=out.initial_ctype, init=c_list([c_int(v) for v in out.initial_current]),
-                          input=previous, live_in=partial(len(model.hidden) - 1)))
+                          input=previous, live_in=partial(len(model.hidden) - 1),
+                          paired=out.paired, paired_table=_paired_rows(out)))
     else:  # pragma: no cover - the checkpoint validator admits no other output
         raise HypersnnError(f"unsupported output layer {type(out).__name__}")
     return input_view, views

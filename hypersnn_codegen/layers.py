@@ -156,6 +156,56 @@ def _exact_matmul(x: np.ndarray, w: np.ndarray, bound: int) -> np.ndarray:
         return (x.astype(np.float64) @ w.T.astype(np.float64)).astype(np.int64)
     return x.astype(np.int64) @ w.T
 
+@dataclass(frozen=True)
+class PairedWeights:
+    """The C's layout for spike-driven accumulation two neurons per 32-bit addition.
+
+    Word [i][p] holds the weights of neurons 2p (low 16 bits) and 2p+1 (high 16 bits) for
+    input i, each plus `offset` so that it is not negative. Adding the words of n input
+    spikes sums each lane to sum(w) + offset * n <= span * n; with n <= max_terms and
+    span * max_terms <= 65535 no carry crosses a lane, so the sums are exact and each
+    current is its lane minus offset * n. Words are padded (weight 0) to a multiple of
+    `block`, the words the C keeps in registers at once."""
+
+    offset: int
+    span: int
+    max_terms: int
+    words: int
+    block: int
+
+    LANE_MAX: ClassVar[int] = 65535
+    BLOCK: ClassVar[int] = 4
+
+    @classmethod
+    def of(cls, weight: np.ndarray, max_terms: int) -> "PairedWeights | None":
+        """The layout for a [n_out, n_in] weight matrix, or None where a lane could overflow."""
+        if weight.size == 0:
+            return None
+        lo, hi = int(weight.min()), int(weight.max())
+        offset = max(0, -lo)
+        span = max(hi, 0) + offset
+        if span * max_terms > cls.LANE_MAX:
+            return None
+        pairs = (weight.shape[0] + 1) // 2
+        block = min(cls.BLOCK, pairs)
+        return cls(offset, span, max_terms, -(-pairs // block) * block, block)
+
+    def pack(self, weight: np.ndarray) -> np.ndarray:
+        """[n_in, words] uint32."""
+        n_out, n_in = weight.shape
+        lanes = np.zeros((n_in, 2 * self.words), dtype=np.int64)
+        lanes[:, :n_out] = weight.T
+        lanes += self.offset  # the padding lanes too: they are subtracted like any other
+        return (lanes[:, 0::2] | (lanes[:, 1::2] << 16)).astype(np.uint32)
+
+    @property
+    def lane_bound(self) -> int:
+        return self.span * self.max_terms
+
+    def table_bytes(self, n_in: int) -> int:
+        return n_in * self.words * 4
+
+
 def integrate_and_fire(drive: np.ndarray, threshold: np.ndarray, T: int,
                        tally: dict | None = None, add_kind: str = "int32_add") -> np.ndarray:
     """T steps of an integrate-and-fire neuron fed a constant integer drive.
@@ -277,11 +327,20 @@ class SpikingLinear:
         return (self.n_in + 1) * self.n_out * ((self.weight_bits + 7) // 8)
 
     @property
+    def paired(self) -> PairedWeights | None:
+        """The C accumulates the spikes of a spike-input layer two neurons per addition
+        where the lanes provably cannot overflow (8-bit weights, T * n_in spikes at most)."""
+        if self.input_kind != "spikes":
+            return None
+        return PairedWeights.of(self.weight, self.T * self.n_in)
+
+    @property
     def table_bytes(self) -> int:
         """The constant tables the C holds: weights, initial currents, thresholds."""
-        return (self.n_in * self.n_out * ctype_bytes(self.weight_ctype)
-                + self.n_out * ctype_bytes(self.initial_ctype)
-                + self.n_out * ctype_bytes(self.acc_ctype))
+        paired = self.paired
+        weights = (paired.table_bytes(self.n_in) if paired is not None
+                   else self.n_in * self.n_out * ctype_bytes(self.weight_ctype))
+        return weights + self.n_out * ctype_bytes(self.initial_ctype) + self.n_out * ctype_bytes(self.acc_ctype)
 
     # Worst cases, from the actual integers: what the generator writes into the header.
     def current_bound(self) -> int:
@@ -459,9 +518,16 @@ class IntegerReadout:
         return (self.n_in + 1) * self.n_classes * ((self.weight_bits + 7) // 8)
 
     @property
+    def paired(self) -> PairedWeights | None:
+        """As SpikingLinear.paired: classes two per 32-bit addition where that is exact."""
+        return PairedWeights.of(self.weight, self.T * self.n_in)
+
+    @property
     def table_bytes(self) -> int:
-        return (self.n_in * self.n_classes * ctype_bytes(self.weight_ctype)
-                + self.n_classes * ctype_bytes(self.initial_ctype))
+        paired = self.paired
+        weights = (paired.table_bytes(self.n_in) if paired is not None
+                   else self.n_in * self.n_classes * ctype_bytes(self.weight_ctype))
+        return weights + self.n_classes * ctype_bytes(self.initial_ctype)
 
     def current_bound(self) -> int:
         w = np.abs(self.weight).astype(object)

@@ -135,8 +135,8 @@ class Firmware:
     def check(self, obs: np.ndarray) -> dict:
         """Run the trace, act and act_q entries on every observation; count mismatches.
 
-        Every trace value is compared, or, where the target sends digests (AVR), the
-        32-bit FNV-1a digest of each trace field's values; the actions always as values."""
+        Every trace value is compared, or, where the target sends digests (AVR), a
+        64-bit digest of each trace field's values; the actions always as values."""
         from .verify import as_integers, flatten
 
         integer = self.model.kind == "integer"
@@ -221,19 +221,20 @@ class Firmware:
 
 
 def field_digests(trace: dict[str, np.ndarray], fields) -> np.ndarray:
-    """[N, fields] the harness's HSNN_DIGEST: per trace field, FNV-1a over 32-bit words
-    of its values, each value as an int64 (low word, then high word)."""
+    """[N, fields] the harness's HSNN_DIGEST: per trace field, a Fletcher-style pair of
+    32-bit sums (a += word; b += a) over the low and high words of each value as an int64,
+    as the 64-bit value b << 32 | a."""
     n = trace[fields[0].name].shape[0]
-    out = np.empty((n, len(fields)), dtype=np.int64)
-    prime = np.uint32(16777619)
+    out = np.empty((n, len(fields)), dtype=np.uint64)
     for k, f in enumerate(fields):
         vals = np.asarray(trace[f.name]).reshape(n, -1).astype(np.int64).view(np.uint64)
-        h = np.full(n, 2166136261, dtype=np.uint32)
-        for c in range(vals.shape[1]):
-            h = (h ^ (vals[:, c] & np.uint64(0xFFFFFFFF)).astype(np.uint32)) * prime
-            h = (h ^ (vals[:, c] >> np.uint64(32)).astype(np.uint32)) * prime
-        out[:, k] = h.astype(np.int64)
-    return out
+        words = np.empty((n, 2 * vals.shape[1]), dtype=np.uint32)
+        words[:, 0::2] = (vals & np.uint64(0xFFFFFFFF)).astype(np.uint32)
+        words[:, 1::2] = (vals >> np.uint64(32)).astype(np.uint32)
+        a = np.cumsum(words, axis=1, dtype=np.uint32)  # wraps modulo 2**32, as the C does
+        b = a.sum(axis=1, dtype=np.uint32)
+        out[:, k] = (b.astype(np.uint64) << np.uint64(32)) | a[:, -1].astype(np.uint64)
+    return out.view(np.int64)
 
 
 def observations(model, kind: str, episodes_steps: int = 500, random_count: int = 10_000, seed: int = 0,

@@ -183,3 +183,39 @@ def test_action_entries_skip_neurons_that_cannot_reach_the_action(example_model_
     assert len(live) == 1 and live[0].tolist() == [int(m.output.positions[0]) % 10]
     header = render(m, "pole")["pole.h"]
     assert "pole_l0_live[1]" in header
+
+
+@pytest.mark.parametrize("fan_in,paired", [(64, True), (65, False)])
+def test_paired_accumulation_at_its_lane_bound(fan_in, paired, gcc):
+    """Spike layers add two neurons' weights per 32-bit addition where T * n_in spikes of
+    the widest weight span cannot carry across the 16-bit lanes (254 * 4 * 64 = 65024 <=
+    65535): extreme weights with every input spiking at every step reach that sum and stay
+    exact. One input more (260 spikes, 66040) and the generator falls back to one addition
+    per neuron."""
+    from dataclasses import replace
+
+    from hypersnn_codegen.layers import SpikingLinear
+
+    rng = np.random.default_rng(5)
+    model = random_integer_model(rng, n_in=2, widths=[fan_in, 9], n_classes=3, T=4, output="readout")
+    first, second = model.hidden
+    # every first-layer neuron fires at every step for the inputs below
+    first = replace(first, weight=np.full_like(first.weight, 127), bias=np.full_like(first.bias, 127),
+                    threshold=np.ones_like(first.threshold))
+    w = np.where(rng.random(second.weight.shape) < 0.5, -127, 127)
+    w[0], w[1] = 127, -127  # neurons whose lanes sum to the highest and the lowest value
+    second = SpikingLinear(weight=w, bias=second.bias, threshold=second.threshold, T=4, input_kind="spikes",
+                           input_max=1, weight_bits=8)
+    model = type(model)(model.quantizer, [first, second], model.output, model.info)
+    assert (second.paired is not None) == paired
+    if paired:
+        assert second.paired.lane_bound == 254 * 4 * 64
+    assert ("_l1_paired[" in render(model, "lanes")["lanes.h"]) == paired
+    compiled = CompiledModel(model, f"lanes{fan_in}")
+    cmp = Comparison()
+    obs = np.abs(rng.normal(0, 1, (2000, 2))).astype(np.float32) + 0.5
+    tr = model.trace_batch(obs)
+    assert tr["layer0_spikes"].all()  # 4 * fan_in spikes into layer 1
+    compare(model, compiled, obs, cmp)
+    compare(model, compiled, edge_observations(model, rng, combos=500), cmp)
+    assert cmp.mismatches == 0, cmp.fields
