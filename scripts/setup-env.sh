@@ -9,10 +9,10 @@ cd "$(dirname "$0")/.."
 declare -A packages=(
   [gcc]="gcc libc6-dev" [g++]="g++" [clang]="clang"
   [arm-none-eabi-gcc]="gcc-arm-none-eabi libnewlib-arm-none-eabi" [qemu-system-arm]="qemu-system-arm"
-  [avr-gcc]="gcc-avr avr-libc" [simavr]="simavr"
+  [avr-gcc]="gcc-avr avr-libc" [simavr]="simavr" [make]="make"
 )
 need=()
-for tool in gcc g++ clang arm-none-eabi-gcc qemu-system-arm avr-gcc simavr; do
+for tool in gcc g++ clang make arm-none-eabi-gcc qemu-system-arm avr-gcc simavr; do
   command -v "$tool" >/dev/null 2>&1 || need+=(${packages[$tool]})
 done
 if [ ${#need[@]} -gt 0 ]; then

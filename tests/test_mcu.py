@@ -125,3 +125,21 @@ def test_shipped_models_bit_exact_on_avr(tmp_path):
         assert res["mismatches"] == 0 and res["inputs"]["trace"] == 500 and res["inputs"]["random"] == 1000
         assert res["inputs"]["edge"] > 1000
         assert res["unit"] == "cycles" and res["instructions_per_inference"] > res["instructions_per_inference_q"] > 0
+
+
+@pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m4f"])
+def test_example_firmware_builds_and_balances_the_pole(target, tmp_path):
+    """examples/firmware: the copyable main loop, built with its Makefile, keeps a simulated
+    CartPole up for all 500 steps on the emulated core."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if shutil.which("make") is None:
+        pytest.fail("make is required (bash scripts/setup-env.sh installs it)")
+    hypersnn = Path(sys.executable).parent / "hypersnn-codegen"
+    r = subprocess.run(["make", "-s", "-C", str(ROOT / "examples/firmware"), f"TARGET={target}",
+                        f"BUILD={tmp_path}", f"HYPERSNN={hypersnn}", "run"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert "cartpole: the pole is up after step 500 of 500" in r.stdout + r.stderr
