@@ -1,51 +1,175 @@
-"""Flash, RAM, stack and instructions per action on Cortex-M, for shipped models.
+"""Every shipped model on every microcontroller target: bit-exactness, flash, RAM, stack,
+instructions per action. Prints the table and writes docs/mcu.md.
 
-    .venv/bin/python benchmarks/bench_mcu.py [--models examples/cartpole/snn8-hdc.pt,...]
-                                             [--targets cortex-m0plus,cortex-m3,cortex-m4f] [--opt -Os]
+    .venv/bin/python benchmarks/bench_mcu.py [--tasks CartPole-v1,...] [--targets cortex-m0plus,...]
+                                             [--jobs 2] [--docs-only]
 
-Runs `hypersnn-codegen mcu` (the bit-exactness check on a 500-step episode and 1000
-random inputs, then the measurements) and prints one table with the instruction ratio to
-the task's mlp-fp32 export, and the issue's targets for CartPole snn8-hdc.
+For each task and target it runs, exactly as printed in docs/mcu.md,
+
+    hypersnn-codegen mcu examples/TASK/*.pt --target TARGET --json benchmarks/results/mcu/TASK-TARGET.json
+
+(a recorded 500-step episode, 10,000 random and all edge inputs, compared value for value
+with the reference; then flash, RAM, stack and one call's instructions, or AVR cycles).
+The instruction counts are exact and do not depend on the machine's load, so --jobs
+commands run at once. --docs-only rebuilds the table and docs/mcu.md from the stored JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
+import shlex
 import subprocess
 import sys
-import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-DEFAULT = ["examples/cartpole/snn8-hdc.pt", "examples/cartpole/mlp-fp32.pt", "examples/acrobot/snn8-hdc.pt",
-           "examples/acrobot/mlp-fp32.pt", "examples/mountaincar/snn8-hdc.pt", "examples/mountaincar/mlp-fp32.pt",
-           "examples/lunarlander/snn8-T4.pt", "examples/lunarlander/mlp-fp32.pt"]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from shipped import HEADLINE_STEMS, TASK_DIRS, models_of  # noqa: E402
+
+TARGETS = ["cortex-m0plus", "cortex-m3", "cortex-m4f", "avr"]
+RESULTS = ROOT / "benchmarks" / "results" / "mcu"
+
+
+def mcu_args(task: str, target: str) -> list[str]:
+    return ["mcu", *models_of(task), "--target", target, "--json",
+            str((RESULTS / f"{TASK_DIRS[task]}-{target}.json").relative_to(ROOT))]
+
+
+def run(args: list[str]) -> float:
+    cmd = "hypersnn-codegen " + " ".join(shlex.quote(a) for a in args)
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "hypersnn_codegen", *args], cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if r.returncode != 0:
+        sys.exit(f"failed ({r.returncode}): {cmd}\n{r.stderr}{r.stdout}")
+    print(f"[{wall:6.0f} s] {cmd}", flush=True)
+    return wall
+
+
+def load(task: str, target: str) -> list[dict] | None:
+    path = RESULTS / f"{TASK_DIRS[task]}-{target}.json"
+    return json.loads(path.read_text())["results"] if path.exists() else None
+
+
+def rows_of(task: str, results_by_target: dict[str, list[dict]]) -> list[str]:
+    out = ["| model | target | inputs checked | mismatches | flash B (library) | RAM B | stack B | per action (act) "
+           "| (act_q) | act / mlp-fp32 |", "|---|---|---|---|---|---|---|---|---|---|"]
+    by_model: dict[str, list[dict]] = {}
+    for target, results in results_by_target.items():
+        for r in results:
+            by_model.setdefault(r["model"], []).append(r)
+    for model in models_of(task):
+        for r in by_model.get(model, []):
+            base = next((b for b in results_by_target[r["target"]] if b["config"] == "mlp-fp32"), None)
+            ratio = f"{r['instructions_per_inference'] / base['instructions_per_inference']:.3f}" if base else "-"
+            unit = " cycles" if r["unit"] == "cycles" else ""
+            name = Path(model).stem
+            bold = "**" if name in HEADLINE_STEMS[task] else ""
+            out.append(f"| {bold}{name}{bold} | {r['target']} | {sum(r['inputs'].values()):,} | {r['mismatches']} | "
+                       f"{r['flash_bytes']:,} ({r['library_flash_bytes']:,}) | {r['ram_bytes']} | {r['stack_bytes']} | "
+                       f"{r['instructions_per_inference']:,}{unit} | "
+                       f"{format(r['instructions_per_inference_q'], ',') if 'instructions_per_inference_q' in r else '-'} | "
+                       f"{ratio} |")
+    return out
+
+
+def find(task: str, stem: str, target: str) -> dict:
+    for r in load(task, target) or []:
+        if Path(r["model"]).stem == stem:
+            return r
+    raise SystemExit(f"no result for {task} {stem} on {target}: run without --docs-only first")
+
+
+def acceptance() -> list[str]:
+    cp = {t: find("CartPole-v1", "snn8-hdc", t) for t in ("cortex-m0plus", "cortex-m4f")}
+    cpb = {t: find("CartPole-v1", "mlp-fp32", t) for t in ("cortex-m0plus", "cortex-m4f")}
+    ll, llb = find("LunarLander-v3", "snn8-T4", "cortex-m4f"), find("LunarLander-v3", "mlp-fp32", "cortex-m4f")
+    m4, m0 = cp["cortex-m4f"], cp["cortex-m0plus"]
+
+    def own(r: dict) -> int:
+        return r["flash_bytes"] - r["library_flash_bytes"]
+
+    def ok(cond: bool) -> str:
+        return "yes" if cond else "**no**"
+
+    r4 = m4["instructions_per_inference"] / cpb["cortex-m4f"]["instructions_per_inference"]
+    r0 = m0["instructions_per_inference"] / cpb["cortex-m0plus"]["instructions_per_inference"]
+    return ["| target (CartPole snn8-hdc, -Os unless noted) | measured | limit | met |", "|---|---|---|---|",
+            f"| Cortex-M4F instructions per action, float entry | {m4['instructions_per_inference']} | 200 | "
+            f"{ok(m4['instructions_per_inference'] <= 200)} |",
+            f"| Cortex-M0+ instructions per action, integer entry | {m0['instructions_per_inference_q']} | 300 | "
+            f"{ok(m0['instructions_per_inference_q'] <= 300)} |",
+            f"| Cortex-M0+ float entry (soft-float scaling), reported | {m0['instructions_per_inference']} | - | - |",
+            f"| flash, model code + tables (M4F / M0+) | {own(m4)} / {own(m0)} B | 512 B | "
+            f"{ok(max(own(m4), own(m0)) <= 512)} |",
+            f"| flash with the compiler's library routines (M4F / M0+: soft-float multiplication) | "
+            f"{m4['flash_bytes']} / {m0['flash_bytes']} B | - | - |",
+            f"| stack, M4F float entry / M0+ integer entry | {m4['stack_bytes_act']} / {m0['stack_bytes_q']} B "
+            f"| 64 B | {ok(max(m4['stack_bytes_act'], m0['stack_bytes_q']) <= 64)} |",
+            f"| stack, M0+ float entry (with the soft-float multiplication's frame) | {m0['stack_bytes_act']} B "
+            f"| 64 B | {ok(m0['stack_bytes_act'] <= 64)} |",
+            f"| instructions / mlp-fp32 export's, M0+ (soft float) | {r0:.3f} | 0.25 | {ok(r0 <= 0.25)} |",
+            f"| instructions / mlp-fp32 export's, M4F | {r4:.3f} | 0.6 | {ok(r4 <= 0.6)} |",
+            f"| LunarLander snn8 T=4 on M4F: instructions, against its mlp-fp32 export | "
+            f"{ll['instructions_per_inference']:,} vs {llb['instructions_per_inference']:,} "
+            f"({ll['instructions_per_inference'] / llb['instructions_per_inference']:.3f}), flash {ll['flash_bytes']:,} B "
+            f"vs {llb['flash_bytes']:,} B | lower | {ok(ll['instructions_per_inference'] < llb['instructions_per_inference'])} |"]
+
+
+def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
+    sections, total_inputs, total_mismatches, runs = [], 0, 0, 0
+    for task in tasks:
+        by_target = {t: load(task, t) for t in targets}
+        by_target = {t: r for t, r in by_target.items() if r is not None}
+        if not by_target:
+            continue
+        cmds = ["hypersnn-codegen " + " ".join(shlex.quote(a) for a in mcu_args(task, t)) for t in by_target]
+        rows = rows_of(task, by_target)
+        for rs in by_target.values():
+            for r in rs:
+                total_inputs += sum(r["inputs"].values())
+                total_mismatches += r["mismatches"]
+                runs += 1
+        wall = sum(r["wall_time_s"] for rs in by_target.values() for r in rs)
+        sections += [f"## {task}", "", "```", *cmds, "```", "", *rows, "",
+                     f"({wall:.0f} s of checks and measurements in all.)", ""]
+        print(f"\n{task}\n" + "\n".join(rows))
+    machine = f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores"
+    summary = (f"{runs} model x target runs, {total_inputs:,} inputs compared with the reference, "
+               f"{total_mismatches} mismatches.")
+    print("\n" + summary)
+    template = (ROOT / "benchmarks" / "mcu.md.in").read_text()
+    text = (template.replace("@SUMMARY@", summary).replace("@ACCEPTANCE@", "\n".join(acceptance()))
+            .replace("@TASKS@", "\n".join(sections).rstrip()).replace("@MACHINE@", machine))
+    (ROOT / "docs" / "mcu.md").write_text(text)
+    print("wrote docs/mcu.md")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--models", default=",".join(DEFAULT))
-    ap.add_argument("--targets", default="cortex-m0plus,cortex-m3,cortex-m4f")
-    ap.add_argument("--opt", default="-Os")
+    ap.add_argument("--tasks", default=",".join(TASK_DIRS))
+    ap.add_argument("--targets", default=",".join(TARGETS))
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--docs-only", action="store_true", help="only rebuild the table and docs from the stored JSON")
     a = ap.parse_args()
-    with tempfile.TemporaryDirectory() as d:
-        out = Path(d) / "mcu.json"
-        cmd = [sys.executable, "-m", "hypersnn_codegen", "mcu", *a.models.split(","), "--target", a.targets,
-               "--inputs", "trace,random", "--random", "1000", f"--opt={a.opt}", "--json", str(out)]
-        r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-        if r.returncode != 0:
-            sys.exit(r.stderr + r.stdout)
-        results = json.loads(out.read_text())["results"]
-    base = {(x["task"], x["target"]): x for x in results if x["config"] == "mlp-fp32"}
-    print(f"{'model':36} {'target':14} {'mism.':>5} {'flash B':>8} {'RAM B':>6} {'stack B':>8} "
-          f"{'instr (act)':>12} {'instr (act_q)':>14} {'act / mlp':>10}")
-    for x in results:
-        b = base.get((x["task"], x["target"]))
-        ratio = f"{x['instructions_per_inference'] / b['instructions_per_inference']:.3f}" if b else "-"
-        print(f"{x['model']:36} {x['target']:14} {x['mismatches']:5d} {x['flash_bytes']:8d} {x['ram_bytes']:6d} "
-              f"{x['stack_bytes']:8d} {x['instructions_per_inference']:12d} "
-              f"{str(x.get('instructions_per_inference_q', '-')):>14} {ratio:>10}")
+    tasks, targets = a.tasks.split(","), a.targets.split(",")
+    walls: dict = {}
+    if not a.docs_only:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        # the slow ones first (AVR, LunarLander), so the two workers finish together
+        jobs = sorted(((task, t) for task in tasks for t in targets),
+                      key=lambda j: (j[1] != "avr", j[0] != "LunarLander-v3"))
+        with ThreadPoolExecutor(a.jobs) as pool:
+            for job, wall in zip(jobs, pool.map(lambda j: run(mcu_args(*j)), jobs)):
+                walls[job] = wall
+    write_docs(list(TASK_DIRS), TARGETS, walls)
 
 
 if __name__ == "__main__":

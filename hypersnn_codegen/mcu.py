@@ -206,18 +206,30 @@ class Firmware:
         return {"instructions": i1 - k - 1, "stack_bytes": stack}
 
     def sizes(self, obs: np.ndarray) -> dict:
-        """Flash (text + rodata + data) and static RAM (data + bss) the model adds."""
-        tool = "avr-size" if self.target == "avr" else "arm-none-eabi-size"
+        """Flash (text + rodata + data) and static RAM (data + bss) the model adds, and the
+        part of that flash which is compiler library routines (soft float: __aeabi_fmul ...)."""
+        prefix = "avr-" if self.target == "avr" else "arm-none-eabi-"
 
         def size(elf):
-            out = _run([_tool(tool), "-A", str(elf)], tool).stdout
+            out = _run([_tool(prefix + "size"), "-A", str(elf)], prefix + "size").stdout
             sec = {p[0]: int(p[1]) for p in (l.split() for l in out.splitlines()) if len(p) >= 2 and p[1].isdigit()}
             flash = sum(sec.get(k, 0) for k in (".text", ".isr_vector", ".data", ".ARM.exidx"))
             return flash, sec.get(".data", 0) + sec.get(".bss", 0)
 
-        f1, r1 = size(self.build("SIZE", obs[:1]))
-        f0, r0 = size(self.build("BASE", obs[:1]))
-        return {"flash_bytes": f1 - f0, "ram_bytes": r1 - r0}
+        def library(elf):  # the compiler runtime's functions, by their reserved names
+            out = _run([_tool(prefix + "nm"), "-S", str(elf)], prefix + "nm").stdout
+            syms = {}
+            for parts in (l.split() for l in out.splitlines()):
+                if len(parts) == 4 and parts[2] in "Tt" and parts[3].startswith("__"):
+                    syms[int(parts[0], 16)] = int(parts[1], 16)  # by address: aliases count once
+            return sum(syms.values())
+
+        with_model, without = self.build("SIZE", obs[:1]), None
+        f1, r1 = size(with_model)
+        lib1 = library(with_model)
+        without = self.build("BASE", obs[:1])
+        f0, r0 = size(without)
+        return {"flash_bytes": f1 - f0, "ram_bytes": r1 - r0, "library_flash_bytes": lib1 - library(without)}
 
 
 def field_digests(trace: dict[str, np.ndarray], fields) -> np.ndarray:
@@ -277,10 +289,11 @@ def run_mcu(path: str, target: str, inputs: list[str], opt: str = "-Os", random_
     m = fw.instructions(probe, "act")
     result["instructions_per_inference"] = m[unit]
     result["unit"] = unit
-    result["stack_bytes"] = m["stack_bytes"]
+    result["stack_bytes"] = result["stack_bytes_act"] = m["stack_bytes"]
     if model.kind == "integer":
         q = fw.instructions(probe, "act_q")
         result["instructions_per_inference_q"] = q[unit]
+        result["stack_bytes_q"] = q["stack_bytes"]
         result["stack_bytes"] = max(result["stack_bytes"], q["stack_bytes"])
     result["wall_time_s"] = round(time.perf_counter() - t0, 2)
     return result

@@ -10,7 +10,7 @@
 
 #include <stdint.h>
 
-#define HYPERSNN_RUNTIME_VERSION 2
+#define HYPERSNN_RUNTIME_VERSION 3
 
 /*
  * Constant tables stay in flash. On AVR, where flash and RAM are separate address spaces,
@@ -42,6 +42,15 @@
 #define HSNN_RD_F32(x) (x)
 #endif
 
+/* The bits of a float: a 4-byte copy the compiler turns into a register move (the
+ * builtin, so that it stays inline under -ffreestanding; memcpy elsewhere). */
+#if defined(__GNUC__) || defined(__clang__)
+#define HSNN_MEMCPY __builtin_memcpy
+#else
+#include <string.h>
+#define HSNN_MEMCPY memcpy
+#endif
+
 /*
  * The single float step of a HyperSNN model (Algorithm 1, step 1), bit-exact with the
  * Python reference `hypersnn_codegen.layers.quantize_input`:
@@ -50,30 +59,42 @@
  *   t <= -qmax    -> -qmax  (also -inf)
  *   t is NaN      -> 0
  *   otherwise     -> floor(t)
- * The range checks come before the conversion, so no out-of-range float is ever
- * converted to an integer (undefined behaviour in C). floor is done without libm:
- * truncate, then step down for negative non-integers.
- * Requires float arithmetic in single precision (FLT_EVAL_METHOD 0, as on x86-64 SSE,
- * ARM and AVR) and no -ffast-math (which would fold the NaN test away).
+ * The multiplication is the only float operation. The rest works on the bits of t with
+ * integer instructions: no out-of-range float is ever converted to an integer (undefined
+ * behaviour in C), a NaN test that -ffast-math cannot fold away, and no soft-float
+ * comparisons or conversions on cores without an FPU. For |t| < qmax <= 2^31, floor(t)
+ * is the significand shifted by the exponent, one less for a negative t with a fraction.
+ * Requires single-precision float multiplication (FLT_EVAL_METHOD 0, as on x86-64 SSE,
+ * ARM and AVR); qmax_f is (float)qmax.
  */
 static inline int32_t hsnn_quantize_input(float x, float scale, float qmax_f, int32_t qmax)
 {
     float t = x * scale;
-    int32_t i;
-    if (t >= qmax_f) {
-        return qmax;
+    uint32_t u, a, limit, mant;
+    int32_t e, v;
+    HSNN_MEMCPY(&u, &t, sizeof u);
+    HSNN_MEMCPY(&limit, &qmax_f, sizeof limit);
+    a = u & UINT32_C(0x7FFFFFFF); /* |t|: ordered like the magnitudes it encodes */
+    if (a > UINT32_C(0x7F800000)) {
+        return 0; /* NaN */
     }
-    if (t <= -qmax_f) {
-        return -qmax;
+    if (a >= limit) {
+        return (u >> 31) ? -qmax : qmax; /* |t| >= qmax, infinities included */
     }
-    if (t != t) {
-        return 0;
+    e = (int32_t)(a >> 23) - 127; /* |t| = 1.mant * 2^e */
+    if (e < 0) {                  /* |t| < 1, denormals and zeros included */
+        return ((u >> 31) && a != 0u) ? -1 : 0;
     }
-    i = (int32_t)t;
-    if ((float)i > t) {
-        i -= 1;
+    mant = (a & UINT32_C(0x7FFFFF)) | UINT32_C(0x800000);
+    if (e >= 23) { /* an integer already: 2^23 <= |t| < 2^31 */
+        v = (int32_t)(mant << (e - 23));
+        return (u >> 31) ? -v : v;
     }
-    return i;
+    v = (int32_t)(mant >> (23 - e));
+    if (u >> 31) {
+        return ((mant & ((UINT32_C(1) << (23 - e)) - 1u)) != 0u) ? -v - 1 : -v;
+    }
+    return v;
 }
 
 /* Population count without compiler builtins or lookup tables (portable to 8-bit AVR,
