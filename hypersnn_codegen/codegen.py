@@ -106,11 +106,19 @@ def c_rows(matrix, fmt=c_int) -> str:
     return ",\n".join(rows)
 
 
-def _paired_rows(layer) -> str | None:
+def _paired_rows(layer, order=None) -> str | None:
     paired = layer.paired
     if paired is None:
         return None
-    return c_rows(paired.pack(layer.weight), fmt=lambda v: f"UINT32_C(0x{int(v):08X})")
+    return c_rows(paired.pack(layer.weight, order), fmt=lambda v: f"UINT32_C(0x{int(v):08X})")
+
+
+def _live_first(live: list[int] | None, n: int) -> list[int] | None:
+    """The neurons in the order of the paired lanes: the live ones first (None: all live,
+    in their own order)."""
+    if live is None:
+        return None
+    return list(live) + [j for j in range(n) if j not in set(live)]
 
 
 _ACC_MAX = {"int32_t": ("2147483647", "LL"), "int64_t": ("INT64_MAX", "ULL")}
@@ -156,7 +164,9 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
             threshold=c_list([c_int(v) for v in layer.step_threshold]),
             input=previous, output=f"s{i}", live_out=partial(i),
             live_in=partial(i - 1) if layer.input_kind == "spikes" else None,
-            paired=layer.paired, paired_table=_paired_rows(layer)))
+            paired=layer.paired, order=_live_first(partial(i), layer.n_out),
+            paired_table=_paired_rows(layer, _live_first(partial(i), layer.n_out)),
+            live_words=(layer.paired.words_for(len(partial(i))) if layer.paired and partial(i) else None)))
         previous = f"s{i}"
     out = model.output
     if isinstance(out, HammingClassifier):

@@ -190,11 +190,12 @@ class PairedWeights:
         block = min(cls.BLOCK, pairs)
         return cls(offset, span, max_terms, -(-pairs // block) * block, block)
 
-    def pack(self, weight: np.ndarray) -> np.ndarray:
-        """[n_in, words] uint32."""
+    def pack(self, weight: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
+        """[n_in, words] uint32; lane k holds neuron order[k] (default: neuron k). The C puts
+        the neurons the action depends on first, so its action entries add only their words."""
         n_out, n_in = weight.shape
         lanes = np.zeros((n_in, 2 * self.words), dtype=np.int64)
-        lanes[:, :n_out] = weight.T
+        lanes[:, :n_out] = (weight if order is None else weight[np.asarray(order)]).T
         lanes += self.offset  # the padding lanes too: they are subtracted like any other
         return (lanes[:, 0::2] | (lanes[:, 1::2] << 16)).astype(np.uint32)
 
@@ -204,6 +205,11 @@ class PairedWeights:
 
     def table_bytes(self, n_in: int) -> int:
         return n_in * self.words * 4
+
+    def words_for(self, neurons: int) -> int:
+        """The words, whole blocks, that hold the first `neurons` lanes."""
+        pairs = (neurons + 1) // 2
+        return -(-pairs // self.block) * self.block
 
 
 def integrate_and_fire(drive: np.ndarray, threshold: np.ndarray, T: int,

@@ -219,3 +219,24 @@ def test_paired_accumulation_at_its_lane_bound(fan_in, paired, gcc):
     compare(model, compiled, obs, cmp)
     compare(model, compiled, edge_observations(model, rng, combos=500), cmp)
     assert cmp.mismatches == 0, cmp.fields
+
+
+def test_paired_lanes_put_the_live_neurons_first(gcc):
+    """After HDC pruning, the action entries add only the words of the neurons that can
+    reach the action (their lanes come first, in the `_order` table); the trace entries
+    still compute every neuron. Both equal the reference."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(12)
+    model = random_integer_model(rng, n_in=3, widths=[12, 20], n_classes=3, T=2, output="hdc")
+    mask = np.zeros_like(model.output.mask)
+    mask[[3, 17, 22, 31]] = 1  # positions of neurons 3, 17, 2, 11
+    model.output.labels[0, [3, 17, 22, 31]] = 0
+    model.output.labels[1, [3, 17, 22, 31]] = 1
+    model = type(model)(model.quantizer, model.hidden, replace(model.output, mask=mask), model.info)
+    live = model.live_neurons()[1]
+    assert live.tolist() == [2, 3, 11, 17] and model.hidden[1].paired is not None
+    header = render(model, "ordered")["ordered.h"]
+    assert "ordered_l1_order[20] HSNN_FLASH = { 2, 3, 11, 17, 0, 1, 4," in header
+    cmp = _edge_and_random(model, "ordered", rng)
+    assert cmp.samples > 20000 and cmp.mismatches == 0, cmp.fields
