@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import shlex
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -71,10 +72,19 @@ def cmd_export(a) -> int:
 
 
 def cmd_verify(a) -> int:
-    from .verify import verify
+    from .verify import sanitizer_environment, sanitizer_loaded, verify
 
+    if a.sanitize and not sanitizer_loaded():
+        # the sanitized library needs the ASan runtime loaded before anything else: run
+        # this same command again in a process that preloads it
+        env = sanitizer_environment()
+        r = subprocess.run([sys.executable, "-m", "hypersnn_codegen", *a.argv], env=env)
+        if r.returncode == 3:  # the exit code the sanitizers are given (verify.sanitizer_environment)
+            print("hypersnn-codegen: error: the sanitizers reported undefined behaviour or a memory error "
+                  "in the C (report above)", file=sys.stderr)
+        return r.returncode
     result = verify(a.model, episodes=a.episodes, max_steps=a.max_steps, seed=a.seed,
-                    random_inputs=a.random_inputs, progress=not a.quiet, name=a.name)
+                    random_inputs=a.random_inputs, progress=not a.quiet, name=a.name, sanitize=a.sanitize)
     if a.json:
         _write_json(a.json, result)
     bad = result["mismatches"] + result["random_mismatches"] + result["edge_mismatches"]
@@ -235,6 +245,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="first episode seed and random-input seed (default 0)")
     v.add_argument("--random-inputs", type=_positive, default=100_000,
                    help="random observations to compare (default 100000)")
+    v.add_argument("--sanitize", action="store_true",
+                   help="build the C with AddressSanitizer and UndefinedBehaviorSanitizer (float-cast-overflow "
+                        "included); a report stops the run with exit status 3")
     v.add_argument("--json", default=None, help="write the results as JSON to this file")
     v.add_argument("--name", default=None, help=argparse.SUPPRESS)
     v.add_argument("--quiet", action="store_true", help="no progress bar")

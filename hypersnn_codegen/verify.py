@@ -24,6 +24,11 @@ from .errors import HypersnnError
 from .reference import FloatModel, IntegerModel
 
 CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+# AddressSanitizer and UndefinedBehaviorSanitizer (signed overflow, shifts, out-of-bounds
+# indexing, misaligned access, and float-to-int conversion of out-of-range values, which
+# gcc's "undefined" group leaves out); the first report ends the process.
+SANITIZE_FLAGS = ("-fsanitize=address,undefined,float-cast-overflow", "-fno-sanitize-recover=all",
+                  "-fno-omit-frame-pointer", "-g")
 
 _CDEF = """
 int hsnn_shim_trace_len(void);
@@ -31,6 +36,30 @@ void hsnn_shim_act(const float *obs, int32_t *actions, size_t n);
 void hsnn_shim_trace(const float *obs, int64_t *out, size_t n);
 """
 _CDEF_Q = "void hsnn_shim_act_q(const int32_t *xq, int32_t *actions, size_t n);"
+
+
+def sanitizer_environment(cc: str | None = None) -> dict[str, str]:
+    """The environment a Python process needs to load a sanitized shared library: the
+    compiler's ASan runtime preloaded (it must come first), leak checks off (the
+    interpreter's own allocations are not ours), stop at the first report."""
+    compiler = find_compiler(cc)
+    lib = subprocess.run([compiler, "-print-file-name=libasan.so"], capture_output=True, text=True).stdout.strip()
+    if not lib or not os.path.isabs(lib) or not os.path.exists(lib):
+        raise HypersnnError(f"--sanitize: {os.path.basename(compiler)} has no AddressSanitizer runtime "
+                            "(libasan.so); install it (Debian: libasan8, with gcc)")
+    env = dict(os.environ)
+    env["LD_PRELOAD"] = lib
+    env["ASAN_OPTIONS"] = "detect_leaks=0:halt_on_error=1:abort_on_error=0:exitcode=3"
+    env["UBSAN_OPTIONS"] = "halt_on_error=1:print_stacktrace=1:exitcode=3"
+    return env
+
+
+def sanitizer_loaded() -> bool:
+    try:
+        with open("/proc/self/maps") as f:
+            return "libasan" in f.read()
+    except OSError:
+        return False
 
 
 def find_compiler(cc: str | None = None) -> str:
@@ -246,7 +275,11 @@ def random_observations(model, rng: np.random.Generator, count: int) -> np.ndarr
 # ------------------------------------------------------------------ the command
 
 def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, seed: int = 0,
-           random_inputs: int = 100_000, progress: bool = True, log=print, name: str | None = None) -> dict:
+           random_inputs: int = 100_000, progress: bool = True, log=print, name: str | None = None,
+           sanitize: bool = False) -> dict:
+    """Compare the compiled C with the reference: closed loop, edge values, random inputs.
+    sanitize: build the C with SANITIZE_FLAGS (the process must have the ASan runtime
+    loaded: `hypersnn-codegen verify --sanitize` starts itself again with it)."""
     from .checkpoint import build_model, read
     from .evaluate import default_max_steps
     from .codegen import default_name
@@ -261,7 +294,10 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
         max_steps = default_max_steps(task)
     if max_steps < 1:
         raise HypersnnError(f"--max-steps {max_steps}: expected >= 1")
-    compiled = CompiledModel(model, name or default_name(model_path))
+    if sanitize and not sanitizer_loaded():
+        raise HypersnnError("--sanitize: the AddressSanitizer runtime is not loaded in this process "
+                            "(run through the hypersnn-codegen command, which preloads it)")
+    compiled = CompiledModel(model, name or default_name(model_path), extra_flags=SANITIZE_FLAGS if sanitize else ())
     log(f"verify {model_path}: {task}, {ck['config']}, T={ck['T']}; C compiled with "
         f"{os.path.basename(compiled.compiler)} {' '.join(compiled.flags)}")
 
@@ -292,8 +328,13 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
     rand_cmp = Comparison()
     t1 = time.perf_counter()
     chunk = 1 << 16
+    rbar = tqdm(total=random_inputs, desc="random inputs", unit="input", disable=not progress or random_inputs < 10 * chunk,
+                dynamic_ncols=True, leave=False)
     for start in range(0, random_inputs, chunk):
-        compare(model, compiled, random_observations(model, rng, min(chunk, random_inputs - start)), rand_cmp)
+        n = min(chunk, random_inputs - start)
+        compare(model, compiled, random_observations(model, rng, n), rand_cmp)
+        rbar.update(n)
+    rbar.close()
     rand_s = time.perf_counter() - t1
     log(f"random inputs: {random_inputs} random, {len(edges)} edge values; "
         f"{rand_cmp.mismatches + edge_cmp.mismatches} mismatches")
@@ -305,7 +346,7 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
         "edge_inputs": int(len(edges)), "edge_mismatches": edge_cmp.mismatches,
         "mismatched_fields": {k: v for c in (loop, edge_cmp, rand_cmp) for k, v in c.fields.items()},
         "first_mismatch": loop.first or edge_cmp.first or rand_cmp.first,
-        "compiler": [os.path.basename(compiled.compiler), *compiled.flags],
+        "compiler": [os.path.basename(compiled.compiler), *compiled.flags], "sanitized": sanitize,
         "closed_loop_steps_per_s": steps / loop_s if loop_s > 0 else None,
         "random_comparisons_per_s": random_inputs / rand_s if rand_s > 0 and random_inputs else None,
     }
