@@ -20,12 +20,24 @@ is ever executed. Layout (format_version 1):
     hdc             {"labels": uint8 [n_actions, width*T], "mask": uint8 [width*T]} or None
     metadata        dict: seed, timesteps, wall_time_s, evaluation reward, stages,
                     package versions, command
+
+`validate` checks all of it and reports the first problem as one line naming the field
+("PATH: checkpoint field 'T' is 65, expected 1..64"). Beyond types and shapes: config fixes
+architecture.output (mlp-fp32: linear, *-hdc: hdc, else readout) and activation; float
+tensors hold no NaN, infinity or value beyond float32; input_range > 0 and input_scale is
+(2^(input_bits-1) - 1) / input_range to float32 rounding; integer weights and biases (hidden
+and readout) lie in -(2^(weight_bits-1) - 1)..2^(weight_bits-1) - 1 and fit int64 exactly;
+thresholds >= 1; every layer's worst-case accumulator (layers.py's bound, with these T,
+input bits and thresholds) fits 64 bits; HDC labels and mask hold only 0 and 1, the mask
+keeps a position, and width*T <= 65535. Other integer and float dtypes than the ones above
+are accepted when their values convert exactly.
 """
 
 from __future__ import annotations
 
 import os
 import pickle
+import reprlib
 import tempfile
 import warnings
 from pathlib import Path
@@ -34,13 +46,30 @@ import numpy as np
 import torch
 
 from .errors import HypersnnError
-from .layers import FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear
+from .layers import INT64_MAX, FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear
 from .reference import FloatModel, IntegerModel
 
 FORMAT = "hypersnn-codegen"
 FORMAT_VERSION = 1
 CONFIGS = ("mlp-fp32", "snn32", "snn8", "snn32-hdc", "snn8-hdc")
 OUTPUTS = ("hdc", "readout", "linear")
+HDC_MAX_DIMENSION = 65535  # positions are uint16 in the C
+
+
+def _short(value, limit: int = 60) -> str:
+    """A value for an error message: one line, never long (a tensor or a long string from a
+    hostile file must not flood the terminal or break the one-line rule)."""
+    if isinstance(value, torch.Tensor):
+        return f"a {value.dtype} tensor of shape {tuple(value.shape)}"
+    r = reprlib.Repr()
+    r.maxstring = r.maxother = limit
+    r.maxlist = r.maxtuple = r.maxdict = 6
+    text = " ".join(r.repr(value).split())
+    return text if len(text) <= limit + 10 else text[:limit] + "..."
+
+
+def _index(idx) -> str:
+    return "[" + ", ".join(str(int(i)) for i in idx) + "]"
 
 
 class _Fields:
@@ -54,7 +83,7 @@ class _Fields:
 
     def get(self, d: dict, key: str, field: str, kind):
         if not isinstance(d, dict):
-            self.fail(field.rsplit(".", 1)[0] or field, "is not a dict")
+            self.fail(field.rsplit(".", 1)[0] or field, f"is {_short(d)}, expected a dict")
         if key not in d:
             self.fail(field, "is missing")
         value = d[key]
@@ -63,19 +92,40 @@ class _Fields:
         return value
 
     def tensor(self, d: dict, key: str, field: str, kind: str, shape: tuple | None = None) -> np.ndarray:
+        """The field as a numpy array (float32 or int64), refusing what would not convert
+        exactly: NaN or infinity, floats beyond float32, integers beyond int64."""
         t = self.get(d, key, field, torch.Tensor)
+        if t.layout != torch.strided or t.is_quantized or t.is_nested or t.device.type == "meta":
+            self.fail(field, "is not a plain dense tensor (sparse, quantized, nested or meta)")
         if kind == "float" and not t.is_floating_point():
             self.fail(field, f"has dtype {t.dtype}, expected a float tensor")
         if kind == "int" and (t.is_floating_point() or t.is_complex() or t.dtype == torch.bool):
             self.fail(field, f"has dtype {t.dtype}, expected an integer tensor")
         if shape is not None and tuple(t.shape) != tuple(shape):
             self.fail(field, f"has shape {tuple(t.shape)}, expected {tuple(shape)}")
-        a = t.detach().cpu().numpy()
+        try:
+            t = t.detach().cpu()
+            # float64 holds every float dtype exactly (bfloat16 and float16 have no numpy twin)
+            a = t.to(torch.float64).numpy() if kind == "float" else t.numpy()
+        except Exception as e:  # noqa: BLE001 - an exotic tensor kind; one message for all
+            self.fail(field, f"cannot be read as a {kind} array ({type(e).__name__})")
         if kind == "float":
-            if not np.all(np.isfinite(a)):
-                self.fail(field, "contains NaN or infinity")
+            for bad, what in ((np.isnan(a), "NaN"), (np.isinf(a), "infinity"),
+                              (np.abs(a) > np.finfo(np.float32).max, "a value beyond the float32 range")):
+                if bad.any():
+                    self.fail(field, f"contains {what} at {_index(np.argwhere(bad)[0])}")
             return a.astype(np.float32)
+        if a.dtype.kind == "u" and a.size and int(a.max()) > INT64_MAX:
+            idx = np.argwhere(a > INT64_MAX)[0]
+            self.fail(field, f"has {int(a[tuple(idx)])} at {_index(idx)}, beyond the 64-bit signed range")
         return a.astype(np.int64)
+
+    def within(self, a: np.ndarray, field: str, lo: int, hi: int, expected: str) -> None:
+        """Every value in lo..hi, else name the first one outside and where it is."""
+        bad = (a < lo) | (a > hi)
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            self.fail(field, f"has {int(a[tuple(idx)])} at {_index(idx)}, {expected}")
 
 
 def read(path: str | os.PathLike) -> dict:
@@ -100,25 +150,38 @@ def read(path: str | os.PathLike) -> dict:
         first = str(e).strip().splitlines()[0] if str(e).strip() else ""
         raise HypersnnError(f"{path}: not a readable checkpoint ({type(e).__name__}"
                             f"{': ' + first[:120] if first else ''})") from None
-    validate(obj, str(path))
+    with warnings.catch_warnings(), np.errstate(all="ignore"):  # the one line is the whole answer
+        warnings.simplefilter("ignore")
+        validate(obj, str(path))
     return obj
 
 
+def _expected_output(config: str) -> tuple[str, str]:
+    """(architecture.output, activation) that a configuration implies."""
+    if config == "mlp-fp32":
+        return "linear", "relu"
+    return ("hdc" if config.endswith("-hdc") else "readout"), "cq"
+
+
 def validate(ck, where: str = "checkpoint") -> None:
+    """Check a loaded checkpoint against format_version 1; the first problem found is a
+    one-line HypersnnError naming its field. A checkpoint that passes builds a model whose
+    C accumulators provably cannot overflow."""
     f = _Fields(where)
     if not isinstance(ck, dict):
         raise HypersnnError(f"{where}: not a hypersnn-codegen checkpoint (top level is "
                             f"{type(ck).__name__}, expected a dict)")
-    if ck.get("format") != FORMAT:
+    fmt = ck.get("format")
+    if not isinstance(fmt, str) or fmt != FORMAT:
         raise HypersnnError(f"{where}: not a hypersnn-codegen checkpoint (field 'format' is "
-                            f"{ck.get('format')!r}, expected {FORMAT!r})")
+                            f"{_short(fmt)}, expected {FORMAT!r})")
     version = f.get(ck, "format_version", "format_version", int)
     if version != FORMAT_VERSION:
-        f.fail("format_version", f"is {version}; this hypersnn-codegen reads version {FORMAT_VERSION}")
+        f.fail("format_version", f"is {_short(version)}; this hypersnn-codegen reads version {FORMAT_VERSION}")
     f.get(ck, "task", "task", str)
     config = f.get(ck, "config", "config", str)
     if config not in CONFIGS:
-        f.fail("config", f"is {config!r}, expected one of {', '.join(CONFIGS)}")
+        f.fail("config", f"is {_short(config)}, expected one of {', '.join(CONFIGS)}")
     arch = f.get(ck, "architecture", "architecture", dict)
     n_in = f.get(arch, "n_inputs", "architecture.n_inputs", int)
     hidden = f.get(arch, "hidden", "architecture.hidden", list)
@@ -129,12 +192,15 @@ def validate(ck, where: str = "checkpoint") -> None:
     if n_act < 2:
         f.fail("architecture.n_actions", f"is {n_act}, expected >= 2")
     if not hidden or not all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden):
-        f.fail("architecture.hidden", f"is {hidden!r}, expected a non-empty list of widths >= 1")
+        f.fail("architecture.hidden", f"is {_short(hidden)}, expected a non-empty list of widths >= 1")
+    want_output, want_activation = _expected_output(config)
     if output not in OUTPUTS:
-        f.fail("architecture.output", f"is {output!r}, expected one of {', '.join(OUTPUTS)}")
+        f.fail("architecture.output", f"is {_short(output)}, expected one of {', '.join(OUTPUTS)}")
+    if output != want_output:
+        f.fail("architecture.output", f"is {output!r}, but config {config!r} has output {want_output!r}")
     activation = f.get(ck, "activation", "activation", str)
-    if activation not in ("cq", "relu"):
-        f.fail("activation", f"is {activation!r}, expected 'cq' or 'relu'")
+    if activation != want_activation:
+        f.fail("activation", f"is {_short(activation)}, expected {want_activation!r} for config {config!r}")
     T = f.get(ck, "T", "T", int)
     if not 1 <= T <= 64:
         f.fail("T", f"is {T}, expected 1..64")
@@ -142,12 +208,18 @@ def validate(ck, where: str = "checkpoint") -> None:
         bits = f.get(ck, key, key, int)
         if not 2 <= bits <= 32:
             f.fail(key, f"is {bits}, expected 2..32")
+    f.get(ck, "metadata", "metadata", dict)
     rng = f.tensor(ck, "input_range", "input_range", "float", (n_in,))
     if np.any(rng <= 0):
-        f.fail("input_range", "must be > 0 for every input")
+        f.fail("input_range", f"has {rng[rng <= 0][0]} at {_index(np.argwhere(rng <= 0)[0])}, expected > 0")
     scale = f.tensor(ck, "input_scale", "input_scale", "float", (n_in,))
-    if np.any(scale <= 0):
-        f.fail("input_scale", "must be > 0 for every input")
+    qmax_in = 2 ** (ck["input_bits"] - 1) - 1
+    expected = (qmax_in / rng.astype(np.float64)).astype(np.float32)  # convert.input_scale
+    off = ~np.isclose(scale, expected, rtol=1e-6, atol=0.0)
+    if off.any():
+        i = int(np.flatnonzero(off)[0])
+        f.fail("input_scale", f"has {scale[i]:.9g} at [{i}], expected (2^(input_bits-1) - 1) / input_range "
+                              f"= {expected[i]:.9g}")
 
     widths = [n_in, *hidden]
     fp = f.get(ck, "float_params", "float_params", dict)
@@ -167,30 +239,46 @@ def validate(ck, where: str = "checkpoint") -> None:
     ih = f.get(ip, "hidden", "int_params.hidden", list)
     if len(ih) != len(hidden):
         f.fail("int_params.hidden", f"has {len(ih)} layers, architecture.hidden has {len(hidden)}")
-    qmax_w = 2 ** (ck["weight_bits"] - 1) - 1
+    wbits = ck["weight_bits"]
+    qmax_w = 2 ** (wbits - 1) - 1
+    span = f"outside the {wbits}-bit range {-qmax_w}..{qmax_w}"
     for i, layer in enumerate(ih):
         name = f"int_params.hidden[{i}]"
         w = f.tensor(layer, "weight", f"{name}.weight", "int", (widths[i + 1], widths[i]))
         b = f.tensor(layer, "bias", f"{name}.bias", "int", (widths[i + 1],))
         th = f.tensor(layer, "threshold", f"{name}.threshold", "int", (widths[i + 1],))
-        if np.any(np.abs(w) > qmax_w) or np.any(np.abs(b) > qmax_w):
-            f.fail(f"{name}.weight", f"has values outside the {ck['weight_bits']}-bit range")
-        if np.any(th < 1):
-            f.fail(f"{name}.threshold", "must be >= 1 for every neuron")
+        f.within(w, f"{name}.weight", -qmax_w, qmax_w, span)
+        f.within(b, f"{name}.bias", -qmax_w, qmax_w, span)
+        f.within(th, f"{name}.threshold", 1, INT64_MAX, "expected >= 1")
+        # the exact worst case the generator will prove (Python integers: nothing wraps)
+        bound = SpikingLinear(weight=w, bias=b, threshold=th, T=T,
+                              input_kind="integer" if i == 0 else "spikes",
+                              input_max=qmax_in if i == 0 else 1, weight_bits=wbits).membrane_bound()
+        if bound > INT64_MAX:
+            f.fail(name, f"has a worst-case accumulator of {bound}, which overflows 64 bits (T={T}, "
+                         f"{wbits}-bit weights, fan-in {widths[i]}, thresholds up to {int(th.max())})")
     if output == "readout":
         ro = f.get(ip, "readout", "int_params.readout", dict)
-        f.tensor(ro, "weight", "int_params.readout.weight", "int", (n_act, hidden[-1]))
-        f.tensor(ro, "bias", "int_params.readout.bias", "int", (n_act,))
+        w = f.tensor(ro, "weight", "int_params.readout.weight", "int", (n_act, hidden[-1]))
+        b = f.tensor(ro, "bias", "int_params.readout.bias", "int", (n_act,))
+        f.within(w, "int_params.readout.weight", -qmax_w, qmax_w, span)
+        f.within(b, "int_params.readout.bias", -qmax_w, qmax_w, span)
+        bound = IntegerReadout(weight=w, bias=b, T=T, weight_bits=wbits).current_bound()
+        if bound > INT64_MAX:
+            f.fail("int_params.readout", f"has a worst-case accumulator of {bound}, which overflows 64 bits "
+                                         f"(T={T}, {wbits}-bit weights, fan-in {hidden[-1]})")
     else:
         hdc = f.get(ck, "hdc", "hdc", dict)
         dim = hidden[-1] * T
+        if dim > HDC_MAX_DIMENSION:
+            f.fail("hdc.labels", f"have dimension {dim} (architecture.hidden[-1] * T); the C supports "
+                                 f"at most {HDC_MAX_DIMENSION}")
         labels = f.tensor(hdc, "labels", "hdc.labels", "int", (n_act, dim))
         mask = f.tensor(hdc, "mask", "hdc.mask", "int", (dim,))
-        if not (np.isin(labels, (0, 1)).all() and np.isin(mask, (0, 1)).all()):
-            f.fail("hdc.labels", "and hdc.mask must hold only 0 and 1")
+        f.within(labels, "hdc.labels", 0, 1, "expected only 0 and 1")
+        f.within(mask, "hdc.mask", 0, 1, "expected only 0 and 1")
         if not mask.any():
             f.fail("hdc.mask", "keeps no position: every class label is the same")
-    f.get(ck, "metadata", "metadata", dict)
 
 
 def build_model(ck: dict, precision: str = "model") -> IntegerModel | FloatModel:

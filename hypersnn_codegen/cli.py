@@ -27,9 +27,14 @@ def _write_text(path: str, text: str) -> None:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, p)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, p)
+    except BaseException:  # a full disk or an interrupt leaves neither half a file nor the temporary
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def _write_json(path: str, data: dict) -> None:
@@ -333,7 +338,9 @@ def main(argv: list[str] | None = None) -> int:
         args.argv = argv
         return args.func(args)
     except HypersnnError as e:
-        print(f"hypersnn-codegen: error: {e}", file=sys.stderr)
+        # one line whatever the message holds (a file name may contain a newline)
+        message = str(e).replace("\r", "\\r").replace("\n", "\\n")
+        print(f"hypersnn-codegen: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("hypersnn-codegen: interrupted", file=sys.stderr)

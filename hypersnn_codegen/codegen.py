@@ -41,17 +41,24 @@ true try typeid typename using virtual wchar_t xor xor_eq
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 
+_RESERVED_PREFIXES = ("hsnn_", "hypersnn_")  # the runtime's symbols and macros (any case)
+
+
 def check_name(name: str) -> str:
-    if not _IDENT.match(name):
+    """A model name for the C: an identifier, not a keyword, not reserved (one-line error)."""
+    if not isinstance(name, str) or not _IDENT.match(name):
         raise HypersnnError(f"invalid --name {name!r}: a model name must be a C identifier "
-                            "(letters, digits and '_', not starting with a digit)")
+                            "(ASCII letters, digits and '_', not starting with a digit)")
     if name in _RESERVED:
         raise HypersnnError(f"invalid --name {name!r}: it is a C or C++ keyword")
-    if name.startswith("hsnn_") or name.lower().startswith("hypersnn_") or name.startswith("__"):
-        raise HypersnnError(f"invalid --name {name!r}: names starting with 'hsnn_', "
-                            "'hypersnn_' or '__' are reserved")
+    if name.lower().startswith(_RESERVED_PREFIXES):
+        raise HypersnnError(f"invalid --name {name!r}: names starting with 'hsnn_' or 'hypersnn_' "
+                            "(in any case) are reserved for the runtime")
+    if name.startswith("_"):
+        raise HypersnnError(f"invalid --name {name!r}: C reserves file-scope names starting with '_' "
+                            "(and NAME_... macros would start with '_' and a capital)")
     if len(name) > 48:
-        raise HypersnnError(f"invalid --name {name!r}: longer than 48 characters")
+        raise HypersnnError(f"invalid --name {name[:20]!r}...: {len(name)} characters, at most 48")
     return name
 
 
@@ -60,9 +67,9 @@ def default_name(path: str | os.PathLike) -> str:
     stem = re.sub(r"[^A-Za-z0-9_]", "_", Path(path).stem) or "model"
     if stem[0].isdigit():
         stem = "m_" + stem
-    if stem in _RESERVED or stem.startswith(("hsnn_", "__")) or stem.lower().startswith("hypersnn_"):
-        stem = "model_" + stem
-    return stem[:48]
+    if stem in _RESERVED or stem.startswith("_") or stem.lower().startswith(_RESERVED_PREFIXES):
+        stem = "model_" + stem.lstrip("_")
+    return check_name(stem[:48])
 
 
 def comment_text(text: str) -> str:
@@ -275,9 +282,9 @@ def write_files(files: dict[str, str], out_dir: str | os.PathLike) -> list[Path]
 
 
 def export(model_path: str | os.PathLike, out_dir: str | os.PathLike, name: str | None = None) -> list[Path]:
-    from .checkpoint import load  # late import: checkpoint pulls in torch
-
     name = check_name(name) if name is not None else default_name(model_path)
+    from .checkpoint import load  # late import: checkpoint pulls in torch (a bad name fails before)
+
     model = load(model_path)
     files = render(model, name, source=Path(model_path).name)
     return write_files(files, out_dir)

@@ -356,8 +356,10 @@ class SpikingLinear:
         return int(max(per_neuron)) if per_neuron.size else 0
 
     def membrane_bound(self) -> int:
-        # u after t steps lies within t * |current| plus one threshold of headroom.
-        return self.T * self.current_bound() + int(np.max(self.step_threshold))
+        # u after t steps lies within t * |current| plus one threshold of headroom (Python
+        # integers: a hostile threshold times T must not wrap around in int64).
+        steps = self.T if self.input_kind == "spikes" else 1
+        return self.T * self.current_bound() + int(np.max(self.threshold, initial=0)) * steps
 
     @property
     def weight_ctype(self) -> str:

@@ -1,4 +1,5 @@
-"""The command line: help, export, and every bad-input path (one line, exit 2, nothing written)."""
+"""The command line: help, export, verify, evaluate and bad arguments (one line, exit 2, nothing
+written). Bad checkpoints and model names: test_hostile_checkpoints.py."""
 
 import os
 import subprocess
@@ -33,11 +34,6 @@ def _assert_user_error(r, out_dir, needle):
     assert not out_dir.exists() or not any(out_dir.iterdir())
 
 
-def test_missing_file(tmp_path):
-    out = tmp_path / "out"
-    _assert_user_error(run_cli("export", tmp_path / "nope.pt", "--out", out), out, "no such file")
-
-
 def test_random_bytes_are_refused_cleanly(tmp_path):
     """Garbage makes the unpickler fail in many ways (EOFError, IndexError, KeyError, ...):
     every one must be the same clean user error."""
@@ -52,62 +48,6 @@ def test_random_bytes_are_refused_cleanly(tmp_path):
         bad.write_bytes(rng.bytes(int(rng.integers(1, 5000))))
         with pytest.raises(HypersnnError, match="random.pt"):
             read(bad)
-
-
-def test_not_a_checkpoint(tmp_path):
-    import numpy as np
-
-    bad = tmp_path / "random.pt"
-    bad.write_bytes(np.random.default_rng(17).bytes(4096))  # one that once escaped as IndexError
-    out = tmp_path / "out"
-    _assert_user_error(run_cli("export", bad, "--out", out), out, "random.pt")
-    empty = tmp_path / "empty.pt"
-    empty.write_bytes(b"")
-    _assert_user_error(run_cli("export", empty, "--out", out), out, "empty")
-
-
-class _Evil:
-    def __reduce__(self):
-        return (open, (os.environ["HSNN_CANARY"], "w"))
-
-
-def test_pickled_code_is_not_run(tmp_path):
-    canary = tmp_path / "canary"
-    os.environ["HSNN_CANARY"] = str(canary)
-    evil = tmp_path / "evil.pt"
-    torch.save({"format": "hypersnn-codegen", "payload": _Evil()}, evil)
-    # loading it with full unpickling would create the canary file
-    out = tmp_path / "out"
-    r = run_cli("export", evil, "--out", out)
-    _assert_user_error(r, out, "refused")
-    assert not canary.exists()
-    with open(evil, "rb") as fh:  # sanity: the payload really would run code
-        torch.load(fh, weights_only=False)
-    assert canary.exists()
-
-
-def test_checkpoint_missing_a_field(tmp_path, example_model_path):
-    ck = torch.load(example_model_path, weights_only=True)
-    del ck["int_params"]["hidden"][0]["threshold"]
-    bad = tmp_path / "partial.pt"
-    torch.save(ck, bad)
-    out = tmp_path / "out"
-    _assert_user_error(run_cli("export", bad, "--out", out), out, "int_params.hidden[0].threshold' is missing")
-
-
-def test_other_tools_checkpoint(tmp_path):
-    other = tmp_path / "sb3.pt"
-    torch.save({"state_dict": {"w": torch.zeros(3)}}, other)
-    out = tmp_path / "out"
-    _assert_user_error(run_cli("export", other, "--out", out), out, "not a hypersnn-codegen checkpoint")
-
-
-@pytest.mark.parametrize("name,why", [("9lives", "C identifier"), ("my-model", "C identifier"),
-                                      ("int", "keyword"), ("class", "keyword"), ("a b", "C identifier"),
-                                      ("hsnn_x", "reserved"), ("", "C identifier")])
-def test_invalid_name(tmp_path, example_model_path, name, why):
-    out = tmp_path / "out"
-    _assert_user_error(run_cli("export", example_model_path, "--out", out, "--name", name), out, why)
 
 
 def test_bad_arguments_are_one_line(tmp_path, example_model_path):
