@@ -3,6 +3,7 @@
 nothing undefined on them (AddressSanitizer and UndefinedBehaviorSanitizer)."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -20,6 +21,9 @@ from conftest import ROOT, random_float_model, random_integer_model, run_cli
 SHIPPED = {"pole": ROOT / "examples/cartpole/snn8-hdc.pt", "lander": ROOT / "examples/lunarlander/snn8-T4.pt",
            "wide": ROOT / "examples/lunarlander/snn32-T4.pt", "mlp": ROOT / "examples/acrobot/mlp-fp32.pt"}
 _compiled: dict = {}
+# set by test_the_same_floats_under_the_sanitizers, which runs the float test again in a
+# process with the sanitizer runtime loaded, against C built with the sanitizers
+SANITIZED = os.environ.get("HSNN_SANITIZED_TESTS") == "1"
 
 
 def _model(key):
@@ -30,7 +34,8 @@ def _model(key):
             m = random_float_model(np.random.default_rng(2), n_in=4, widths=[5], n_classes=3)
         else:
             m = random_integer_model(np.random.default_rng(3), n_in=4, widths=[6, 5], n_classes=3, T=3)
-        _compiled[key] = (m, CompiledModel(m, f"hostile_{key.replace('-', '_')}"))
+        _compiled[key] = (m, CompiledModel(m, f"hostile_{key.replace('-', '_')}",
+                                           extra_flags=SANITIZE_FLAGS if SANITIZED else ()))
     return _compiled[key]
 
 
@@ -40,7 +45,9 @@ any_float32 = st.one_of(st.floats(width=32, allow_nan=True, allow_infinity=True,
 
 
 @pytest.mark.parametrize("key", ["pole", "lander", "wide", "mlp", "random-integer", "random-float"])
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# derandomized: the sanitized run below sees exactly the same floats
+@settings(max_examples=300, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_every_float_has_the_same_action_in_c_and_reference(key, data, gcc):
     model, compiled = _model(key)
@@ -54,6 +61,18 @@ def test_every_float_has_the_same_action_in_c_and_reference(key, data, gcc):
     assert cmp.mismatches == 0, (cmp.fields, cmp.first)
     actions = model.act_batch(obs)
     assert ((0 <= actions) & (actions < model.n_actions)).all()
+
+
+@pytest.mark.skipif(SANITIZED, reason="this is the sanitized run")
+def test_the_same_floats_under_the_sanitizers():
+    """The float test above once more, on the same inputs, with every model's C built with
+    ASan + UBSan (float-cast-overflow included): no report, no mismatch."""
+    env = {**sanitizer_environment(), "HSNN_SANITIZED_TESTS": "1"}
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__, "-k",
+                        "every_float_has_the_same_action"], env=env, capture_output=True, text=True,
+                       cwd=str(ROOT / "tests"))
+    assert r.returncode == 0, (r.returncode, r.stdout[-3000:], r.stderr[-3000:])
+    assert "6 passed" in r.stdout
 
 
 @pytest.mark.parametrize("path", [SHIPPED["pole"], SHIPPED["wide"], SHIPPED["mlp"]], ids=lambda p: p.stem)
