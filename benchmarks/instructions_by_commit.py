@@ -1,0 +1,72 @@
+"""Instructions per action of the headline models at given commits: the before/after
+table of the optimisations in benchmarks/README.md.
+
+    .venv/bin/python benchmarks/instructions_by_commit.py 81a102b f78e36d e42ee5f b56827e
+
+Checks each commit out into a temporary worktree and runs that commit's own code
+(`Firmware.instructions`, what `hypersnn-codegen mcu` measures: one call at -Os on the
+first observation of evaluate's seed-0 episode) on this checkout's shipped models, so
+every column sees the same models. Prints a Markdown table of act / act_q (AVR: cycles).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+MODELS = ["examples/cartpole/snn8-hdc.pt", "examples/acrobot/snn8-hdc.pt", "examples/mountaincar/snn8-hdc.pt",
+          "examples/lunarlander/snn8-T4.pt", "examples/lunarlander/snn8-hdc-T4.pt"]
+TARGETS = ["cortex-m0plus", "cortex-m4f", "avr"]
+
+MEASURE = """
+import json, sys
+import hypersnn_codegen
+from hypersnn_codegen.mcu import Firmware, observations
+out = {}
+for path in sys.argv[1].split(","):
+    m = hypersnn_codegen.load(path)
+    obs = observations(m, "trace", episodes_steps=1, seed=0, env_id=m.info["task"])
+    for t in sys.argv[2].split(","):
+        fw = Firmware(m, "m", t)
+        key = "cycles" if t == "avr" else "instructions"
+        out[path + "|" + t] = [fw.instructions(obs, "act")[key], fw.instructions(obs, "act_q")[key]]
+print(json.dumps(out))
+"""
+
+
+def measure(commit: str) -> dict:
+    with tempfile.TemporaryDirectory(prefix="hsnn-commit-") as d:
+        tree = Path(d) / "tree"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "-q", "--detach", str(tree), commit], check=True)
+        try:
+            models = ",".join(str(ROOT / m) for m in MODELS)
+            env = {**os.environ, "PYTHONPATH": str(tree)}
+            r = subprocess.run([sys.executable, "-c", MEASURE, models, ",".join(TARGETS)], cwd=tree, env=env,
+                               capture_output=True, text=True)
+            if r.returncode != 0:
+                sys.exit(f"{commit}: {r.stderr[-2000:]}")
+            return {k.replace(str(ROOT) + "/", ""): v for k, v in json.loads(r.stdout).items()}
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], check=True)
+
+
+def main() -> None:
+    commits = sys.argv[1:]
+    if not commits:
+        sys.exit(__doc__)
+    results = {c: measure(c) for c in commits}
+    print("| model | target | " + " | ".join(commits) + " |")
+    print("|---|---|" + "---|" * len(commits))
+    for m in MODELS:
+        for t in TARGETS:
+            k = f"{m}|{t}"
+            print(f"| {m} | {t} | " + " | ".join("{} / {}".format(*results[c][k]) for c in commits) + " |")
+
+
+if __name__ == "__main__":
+    main()
