@@ -86,7 +86,8 @@ def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
 
     if shutil.which("avr-gcc") is None:
         pytest.fail("avr-gcc is required (bash scripts/setup-env.sh installs it)")
-    paths = [*MODELS, ROOT / "examples/acrobot/snn32-hdc.pt", ROOT / "examples/lunarlander/snn32-T4.pt"]
+    paths = sorted(ROOT.glob("examples/*/*.pt"))  # every shipped model
+    assert len(paths) >= 20
     for k, path in enumerate(paths):
         name = f"m{k}"
         d = tmp_path / name
@@ -104,12 +105,14 @@ def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
 
 
 @pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m3", "cortex-m4f"])
-def test_header_compiles_on_arm_at_o2(target):
+def test_every_shipped_header_compiles_on_arm_at_o2(target):
+    """-O2 -Werror on each Cortex-M core, every shipped model (docs/mcu.md builds all of
+    them at -Os, bench_mcu.py)."""
     import hypersnn_codegen
 
-    o = np.zeros((1, 4), dtype=np.float32)
-    for path in (MODELS[0], MODELS[2]):
-        Firmware(hypersnn_codegen.load(path), "m", target, opt="-O2").build("SIZE", o)
+    for path in sorted(ROOT.glob("examples/*/*.pt")):
+        m = hypersnn_codegen.load(path)
+        Firmware(m, "m", target, opt="-O2").build("SIZE", np.zeros((1, m.n_inputs), dtype=np.float32))
 
 
 def test_shipped_models_bit_exact_on_avr(tmp_path):
