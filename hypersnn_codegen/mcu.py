@@ -15,11 +15,13 @@ against the same build without the model).
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -85,24 +87,29 @@ class Firmware:
         self.runtime = runtime_dir() / "mcu" / "cortex_m"
         self.fields = fields
 
-    def _inputs(self, obs: np.ndarray) -> None:
+    def _inputs(self, obs: np.ndarray, where: Path) -> None:
         bits = np.ascontiguousarray(np.asarray(obs, dtype=np.float32)).view(np.uint32)
         rows = ",\n".join("    {" + ", ".join(f"0x{int(v):08X}u" for v in row) + "}" for row in bits)
-        (self.dir / "hsnn_inputs.h").write_text(
+        (where / "hsnn_inputs.h").write_text(
             "#include <stdint.h>\n"
             f"#define HSNN_N_INPUTS {bits.shape[0]}u\n"
             f"static const uint32_t hsnn_inputs[{bits.shape[0]}][{bits.shape[1]}] HSNN_FLASH = {{\n{rows}\n}};\n")
 
-    def build(self, mode: str, obs: np.ndarray, call: str | None = None) -> Path:
-        self._inputs(obs)
-        elf = self.dir / f"{mode.lower()}.elf"
+    def build(self, mode: str, obs: np.ndarray, call: str | None = None, where: Path | None = None) -> Path:
+        """The firmware for `mode` with `obs` compiled in, built in `where` (a directory of
+        its own, so that several builds can run at once; never the model's directory, where
+        the harness's #include "hsnn_inputs.h" would look first)."""
+        where = where or (self.dir / "single")
+        where.mkdir(exist_ok=True)
+        self._inputs(obs, where)
+        elf = where / f"{mode.lower()}.elf"
         defs = [f"-DHSNN_MODE_{mode}"]
         if mode == "CHECK" and self.digest:
             defs.append("-DHSNN_DIGEST")
         if call:
             defs.append(f"-DHSNN_MEASURED_CALL={call}")
         common = ["-std=c99", self.opt, *WARNINGS, *self.spec["cflags"], "-ffunction-sections", "-fdata-sections",
-                  *defs, "-I", str(self.dir)]
+                  *defs, "-I", str(where), "-I", str(self.dir)]
         if self.target == "avr":
             cmd = [_tool("avr-gcc"), *common, str(self.dir / "harness.c"), "-Wl,--gc-sections", "-o", str(elf)]
             _run(cmd, f"avr-gcc ({mode.lower()})")
@@ -132,40 +139,48 @@ class Firmware:
 
     # ------------------------------------------------------------------ checks
 
-    def check(self, obs: np.ndarray) -> dict:
+    def check(self, obs: np.ndarray, jobs: int | None = None) -> dict:
         """Run the trace, act and act_q entries on every observation; count mismatches.
 
         Every trace value is compared, or, where the target sends digests (AVR), a
-        64-bit digest of each trace field's values; the actions always as values."""
+        64-bit digest of each trace field's values; the actions always as values. The
+        batches run `jobs` emulators at once (default: one per core)."""
+        batch = self.spec["batch"]
+        chunks = [obs[start:start + batch] for start in range(0, len(obs), batch)]
+        jobs = max(1, min(jobs or os.cpu_count() or 1, len(chunks)))
+        with ThreadPoolExecutor(jobs) as pool:
+            results = list(pool.map(self._check_batch, range(len(chunks)), chunks))
+        return {"inputs": int(len(obs)), "mismatches": sum(r[0] for r in results),
+                "fields": sorted(set().union(*(r[1] for r in results)))}
+
+    def _check_batch(self, k: int, chunk: np.ndarray) -> tuple[int, set]:
         from .verify import as_integers, flatten
 
-        integer = self.model.kind == "integer"
-        n_entries = 2 if integer else 1
-        mismatches, fields_bad = 0, set()
-        batch = self.spec["batch"]
-        for start in range(0, len(obs), batch):
-            chunk = obs[start:start + batch]
-            records = self.run(self.build("CHECK", chunk))
-            if len(records) != len(chunk):
-                raise HypersnnError(f"{self.target}: expected {len(chunk)} results, got {len(records)}")
-            got = np.array(records, dtype=np.uint64).view(np.int64)
-            ref = as_integers(self.model.trace_batch(chunk), self.fields)
-            values = field_digests(ref, self.fields) if self.digest else flatten(ref, self.fields)
-            want = np.concatenate([values, np.repeat(ref["action"][:, None], n_entries, axis=1)], axis=1)
-            if got.shape != want.shape:
-                raise HypersnnError(f"{self.target}: records of {got.shape[1]} values, expected {want.shape[1]}")
-            bad = (got != want).any(axis=1)
-            mismatches += int(bad.sum())
-            if bad.any():
-                pos = 0
-                for f in self.fields:
-                    width = 1 if self.digest else f.size
-                    if (got[:, pos:pos + width] != want[:, pos:pos + width]).any():
-                        fields_bad.add(f.name)
-                    pos += width
-                if (got[:, pos:] != want[:, pos:]).any():
-                    fields_bad.add("act")
-        return {"inputs": int(len(obs)), "mismatches": mismatches, "fields": sorted(fields_bad)}
+        where = self.dir / f"batch{k}"
+        where.mkdir(exist_ok=True)
+        records = self.run(self.build("CHECK", chunk, where=where))
+        if len(records) != len(chunk):
+            raise HypersnnError(f"{self.target}: expected {len(chunk)} results, got {len(records)}")
+        got = np.array(records, dtype=np.uint64).view(np.int64)
+        ref = as_integers(self.model.trace_batch(chunk), self.fields)
+        n_entries = 2 if self.model.kind == "integer" else 1
+        values = field_digests(ref, self.fields) if self.digest else flatten(ref, self.fields)
+        want = np.concatenate([values, np.repeat(ref["action"][:, None], n_entries, axis=1)], axis=1)
+        if got.shape != want.shape:
+            raise HypersnnError(f"{self.target}: records of {got.shape[1]} values, expected {want.shape[1]}")
+        bad = (got != want).any(axis=1)
+        fields_bad: set = set()
+        if bad.any():
+            pos = 0
+            for f in self.fields:
+                width = 1 if self.digest else f.size
+                if (got[:, pos:pos + width] != want[:, pos:pos + width]).any():
+                    fields_bad.add(f.name)
+                pos += width
+            if (got[:, pos:] != want[:, pos:]).any():
+                fields_bad.add("act")
+        shutil.rmtree(where, ignore_errors=True)
+        return int(bad.sum()), fields_bad
 
     # ------------------------------------------------------------------ measurements
 
