@@ -144,6 +144,10 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
     machine = f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores"
     summary = (f"{runs} model x target runs, {total_inputs:,} inputs compared with the reference, "
                f"{total_mismatches} mismatches.")
+    missing = [f"{task} on {t}" for task in tasks for t in targets if load(task, t) is None]
+    if missing:
+        summary += (" **Not run yet** (no results stored): " + ", ".join(missing) + "; run `bench_mcu.py --tasks "
+                    "TASK --targets TARGET` for them.")
     print("\n" + summary)
     template = (ROOT / "benchmarks" / "mcu.md.in").read_text()
     text = (template.replace("@SUMMARY@", summary).replace("@ACCEPTANCE@", "\n".join(acceptance()))
