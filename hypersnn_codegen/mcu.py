@@ -233,11 +233,19 @@ class Firmware:
 
         def library(elf):  # the compiler runtime's functions, by their reserved names
             out = _run([_tool(prefix + "nm"), "-S", str(elf)], prefix + "nm").stdout
-            syms = {}
+            spans = []
             for parts in (l.split() for l in out.splitlines()):
                 if len(parts) == 4 and parts[2] in "Tt" and parts[3].startswith("__"):
-                    syms[int(parts[0], 16)] = int(parts[1], 16)  # by address: aliases count once
-            return sum(syms.values())
+                    start = int(parts[0], 16)
+                    spans.append((start, start + int(parts[1], 16)))
+            # the bytes they cover: aliases and entry points inside another routine
+            # (libgcc's __aeabi_fsub lies within __aeabi_fadd's code) count once
+            total, end = 0, -1
+            for a, b in sorted(spans):
+                if b > end:
+                    total += b - max(a, end)
+                    end = b
+            return total
 
         with_model, without = self.build("SIZE", obs[:1]), None
         f1, r1 = size(with_model)
