@@ -247,12 +247,11 @@ class Firmware:
                     end = b
             return total
 
-        with_model, without = self.build("SIZE", obs[:1]), None
-        f1, r1 = size(with_model)
-        lib1 = library(with_model)
+        with_model = self.build("SIZE", obs[:1])
+        (f1, r1), lib1 = size(with_model), library(with_model)
         without = self.build("BASE", obs[:1])
-        f0, r0 = size(without)
-        return {"flash_bytes": f1 - f0, "ram_bytes": r1 - r0, "library_flash_bytes": lib1 - library(without)}
+        (f0, r0), lib0 = size(without), library(without)
+        return {"flash_bytes": f1 - f0, "ram_bytes": r1 - r0, "library_flash_bytes": lib1 - lib0}
 
 
 def field_digests(trace: dict[str, np.ndarray], fields) -> np.ndarray:
