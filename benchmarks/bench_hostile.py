@@ -1,7 +1,7 @@
 """10,000,000 random and adversarial observations per shipped model, through the C built
 with AddressSanitizer and UndefinedBehaviorSanitizer, compared with the reference.
 
-    .venv/bin/python benchmarks/bench_hostile.py [--tasks CartPole-v1,...] [--inputs 10000000] [--docs-only]
+    .venv/bin/python benchmarks/bench_hostile.py [--tasks CartPole-v1,...] [--inputs 10000000] [--missing-only] [--docs-only]
 
 For each shipped model it runs
 
@@ -45,12 +45,15 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASK_DIRS))
     ap.add_argument("--inputs", type=int, default=10_000_000)
     ap.add_argument("--docs-only", action="store_true", help="only rewrite the table from the stored JSON")
+    ap.add_argument("--missing-only", action="store_true",
+                    help="run only the models that have no stored JSON yet, then rewrite the table")
     a = ap.parse_args()
     models = [m for task in a.tasks.split(",") for m in models_of(task)]
     RESULTS.mkdir(parents=True, exist_ok=True)
     walls = {}
     if not a.docs_only:
-        for k, model in enumerate(models, 1):
+        todo = [m for m in models if not (a.missing_only and (ROOT / args_for(m, a.inputs)[-1]).exists())]
+        for k, model in enumerate(todo, 1):
             args = args_for(model, a.inputs)
             cmd = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in args)
             t0 = time.perf_counter()
@@ -59,7 +62,7 @@ def main() -> None:
             walls[model] = time.perf_counter() - t0
             if r.returncode != 0:
                 sys.exit(f"failed (exit {r.returncode}): {cmd}\n{r.stderr[-4000:]}{r.stdout[-2000:]}")
-            print(f"[{k}/{len(models)}, {walls[model]:5.0f} s] {cmd}", flush=True)
+            print(f"[{k}/{len(todo)}, {walls[model]:5.0f} s] {cmd}", flush=True)
     rows = ["| model | inputs (random + edge) | mismatches | sanitizer reports | random inputs/s |",
             "|---|---|---|---|---|"]
     total, missing = 0, []
