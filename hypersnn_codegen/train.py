@@ -380,6 +380,37 @@ def _torch_policy(fn):
     return policy
 
 
+def stage_runner(net: nn.Module, rounds: dict, bar, fit_data, validate, solved: float,
+                 gen: torch.Generator, grow=None, score: str = "val_reward", score_format: str = ".0f",
+                 batch: int = 512):
+    """The round loop every training stage shares: fit, optionally post-process
+    (`after_round`), validate, keep the best round's weights. Control policies `grow` their
+    DAgger data after each round; classifiers train on a fixed set.
+
+    Returns run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None) ->
+    (best score, its std, what after_round returned in the best round)."""
+
+    def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
+        best = (-np.inf, None, None)
+        for _ in range(rounds[name]):
+            _fit(loss_fn, params(), fit_data(), epochs, lr, gen, batch)
+            extra = after_round() if after_round else None
+            policy = policy_fn()
+            mean, std = validate(policy)
+            bar.update(1)
+            bar.set_postfix({"stage": name, score: format(mean, score_format)})
+            if mean > best[0]:
+                best = (mean, (copy.deepcopy(net.state_dict()), extra), std)
+            if mean >= solved:
+                break  # more rounds cannot gain meaningfully
+            if grow is not None:
+                grow(policy)
+        net.load_state_dict(best[1][0])
+        return best[0], best[2], best[1][1]
+
+    return run_stage
+
+
 def config_bits(config: str) -> int:
     """Bit width of input and weights of a configuration ("x-bit input + x-bit SNN")."""
     return 32 if config in ("snn32", "snn32-hdc", "mlp-fp32") else 8
@@ -521,22 +552,10 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         total = rounds["student"] + rounds["snn"] + len(HDC_TARGETS) * rounds["hdc"]
         bar = _progress(total, "student", progress)
 
-        def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
-            best = (-np.inf, None, None)
-            for r in range(rounds[name]):
-                _fit(loss_fn, params(), data.tensors(teacher), epochs, lr, gen)
-                extra = after_round() if after_round else None
-                policy = policy_fn()
-                mean, std = _validate(policy, task, seed, budget.validation)
-                bar.update(1)
-                bar.set_postfix(stage=name, val_reward=f"{mean:.0f}")
-                if mean > best[0]:
-                    best = (mean, (copy.deepcopy(net.state_dict()), extra), std)
-                if mean >= task.solved_reward:
-                    break  # more rounds cannot gain meaningfully
-                data.add(_collect(policy, task, rng, budget.collect, epsilon=0.05))
-            net.load_state_dict(best[1][0])
-            return best[0], best[2], best[1][1]
+        run_stage = stage_runner(
+            net, rounds, bar, lambda: data.tensors(teacher),
+            lambda policy: _validate(policy, task, seed, budget.validation), task.solved_reward, gen,
+            grow=lambda policy: data.add(_collect(policy, task, rng, budget.collect, epsilon=0.05)))
 
         def float_policy():
             return build_model(_checkpoint_dict(net, task, scale, 1, bits, None, "mlp-fp32", {})).act_batch
@@ -560,8 +579,12 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
             log(f"snn: {bits}-bit integer SNN: validation reward {mean:.1f} +- {std:.1f}")
 
         if use_hdc:
-            result = _train_hdc(net, task, scale, T, bits, n_act, data, teacher, run_stage,
-                                lambda policy: _validate(policy, task, seed, budget.validation))
+            def labelled():
+                obs = np.concatenate(data.obs)
+                return obs, teacher.act(obs), data.tensors(teacher)[2].numpy()
+
+            result = train_hdc(net, task, scale, T, bits, n_act, labelled, run_stage,
+                               lambda policy: _validate(policy, task, seed, budget.validation))
             mean, std, hdc = result["reward_mean"], result["reward_std"], result["labels"]
             kept, (unpruned, unpruned_mean) = int(hdc[1].sum()), result["unpruned"]
             stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, fine-tuned towards the "
@@ -593,9 +616,28 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         torch.set_num_threads(threads)
 
 
-def _train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, data: _Dataset,
-               teacher: _Teacher, run_stage, validate) -> dict:
+def code_book(n_classes: int, width: int, seed: int = 0) -> np.ndarray:
+    """float32 [n_classes, width] of 0/1: column j is 1 for a random half of the classes
+    (rounded down), drawn by `seed`; deterministic, so training reruns give the same code."""
+    rng = np.random.default_rng(seed)
+    code = np.zeros((n_classes, width), dtype=np.float32)
+    for j in range(width):
+        code[rng.permutation(n_classes)[: n_classes // 2], j] = 1.0
+    return code
+
+
+def train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, labelled, run_stage,
+              validate, prune_tolerance: float | None = None, targets: tuple[str, ...] = HDC_TARGETS,
+              epochs: int = HDC_EPOCHS, lr: float = HDC_LR, beta: float = HDC_BETA) -> dict:
     """Stage 4: HDC labels (Algorithm 3), pruning, fine-tuning towards the labels.
+
+    labelled() -> (inputs, classes, weights): the labelled samples the labels are computed
+    from (DAgger states and the teacher's actions for control; the training set for
+    classifiers). validate(policy) -> (score, std); task.solved_reward is the score beyond
+    which more rounds cannot help; pruning keeps the validation score within
+    prune_tolerance of the unpruned one (default PRUNE_TOLERANCE * |solved reward|).
+    targets: the fine-tuning targets tried in turn ("rates", "labels", "code"); epochs and
+    lr: of each fine-tuning round; beta: the logit scale of the soft Hamming decision.
 
     Each round tunes the hidden layers towards the current labels, then recomputes the
     labels from the tuned network: the kept model is always "network + the labels
@@ -604,10 +646,10 @@ def _train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int,
 
     def make_labels():
         model = _integer_model(net, task, scale, T, bits, None)
-        obs = np.concatenate(data.obs)
-        queries, classes = _queries(model, obs), teacher.act(obs)
+        obs, classes, weights = labelled()
+        queries = _queries(model, obs)
         labels = hdc_labels(queries, classes, n_act)
-        labels = refine_labels(queries, classes, data.tensors(teacher)[2].numpy(), labels)
+        labels = refine_labels(queries, classes, weights, labels)
         mask = hdc_mask(labels)
         if not mask.any():  # degenerate: keep one position so the model stays valid
             mask[0] = 1
@@ -619,6 +661,13 @@ def _train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int,
             # over t (the straight-through activation a_j stands for each step's spike)
             kept = (labels * mask[None, :]).astype(np.float32).reshape(n_act, T, width)
             code, bias = kept.sum(axis=1), kept.sum(axis=(1, 2))
+        elif state["kind"] == "code":
+            # a fixed error-correcting code: every neuron marks a random half of the
+            # classes, so class hypervectors differ in about half their positions (the
+            # classic HDC choice; with many classes one-class "rates" leave most pairs
+            # of classes apart by only their own few neurons)
+            code = code_book(n_act, width)
+            bias = code.sum(axis=1)
         else:
             # every neuron assigned to the class it fires most for: also gives gradient to
             # neurons whose positions are pruned now, so they can become useful
@@ -637,18 +686,18 @@ def _train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int,
         a = _CQ.apply(net.hidden_drive(obs)[-1], T)
         code, bias = state["target"]
         logits = 2 * a @ code.T - bias
-        return (nn.functional.cross_entropy(HDC_BETA * logits, target, reduction="none") * weight).mean()
+        return (nn.functional.cross_entropy(beta * logits, target, reduction="none") * weight).mean()
 
     start = copy.deepcopy(net.state_dict())
     best = None
-    for target in HDC_TARGETS:
+    for target in targets:
         net.load_state_dict(start)
         state["kind"] = target
         make_labels()
         mean, std, labels = run_stage(
             "hdc", hdc_loss, net.hidden.parameters,
             lambda: _integer_model(net, task, scale, T, bits, state["hdc"]).act_batch,
-            HDC_EPOCHS, HDC_LR, after_round=make_labels)
+            epochs, lr, after_round=make_labels)
         if best is None or mean > best[0]:
             best = (mean, std, labels, copy.deepcopy(net.state_dict()), target)
         if best[0] >= task.solved_reward:
@@ -660,12 +709,13 @@ def _train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int,
 
     # position pruning: the smallest nested subset that keeps the validation reward
     model = _integer_model(net, task, scale, T, bits, None)
-    obs = np.concatenate(data.obs)
-    args = (_queries(model, obs), teacher.act(obs), data.tensors(teacher)[2].numpy(), labels[0], labels[1])
+    obs, classes, weights = labelled()
+    args = (_queries(model, obs), classes, weights, labels[0], labels[1])
     by_size = {int(m.sum()): [m] for m in prune_positions(*args)}
     if 1 in by_size:
         by_size[1] = single_positions(*args)[:PRUNE_SINGLES]
-    floor = min(mean, task.solved_reward) - PRUNE_TOLERANCE * abs(task.solved_reward)
+    tolerance = PRUNE_TOLERANCE * abs(task.solved_reward) if prune_tolerance is None else prune_tolerance
+    floor = min(mean, task.solved_reward) - tolerance
     for size in (k for k in PRUNE_SIZES if k in by_size):
         for mask in by_size[size]:
             hdc = (labels[0], mask)
