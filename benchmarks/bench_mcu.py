@@ -2,7 +2,7 @@
 instructions per action. Prints the table and writes docs/mcu.md.
 
     .venv/bin/python benchmarks/bench_mcu.py [--tasks CartPole-v1,...] [--targets cortex-m0plus,...]
-                                             [--jobs 2] [--docs-only]
+                                             [--jobs 2] [--per-model] [--docs-only]
 
 For each task and target it runs, exactly as printed in docs/mcu.md,
 
@@ -12,6 +12,9 @@ For each task and target it runs, exactly as printed in docs/mcu.md,
 with the reference; then flash, RAM, stack and one call's instructions, or AVR cycles).
 The instruction counts are exact and do not depend on the machine's load, so --jobs
 commands run at once. --docs-only rebuilds the table and docs/mcu.md from the stored JSON.
+--per-model runs one command per model instead, each writing its own JSON under
+benchmarks/results/mcu/parts/ and skipping the models already stored: an AVR run of
+LunarLander takes hours, and this lets it resume.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from shipped import HEADLINE_STEMS, TASK_DIRS, models_of  # noqa: E402
 
 TARGETS = ["cortex-m0plus", "cortex-m3", "cortex-m4f", "avr"]
 RESULTS = ROOT / "benchmarks" / "results" / "mcu"
+PARTS = RESULTS / "parts"  # --per-model: one JSON per model, so a long AVR run can resume
 
 
 def mcu_args(task: str, target: str) -> list[str]:
@@ -53,9 +57,36 @@ def run(args: list[str]) -> float:
     return wall
 
 
+def part_path(task: str, target: str, model: str) -> Path:
+    return PARTS / f"{TASK_DIRS[task]}-{target}-{Path(model).stem}.json"
+
+
+def part_args(task: str, target: str, model: str) -> list[str]:
+    return ["mcu", model, "--target", target, "--json", str(part_path(task, target, model).relative_to(ROOT))]
+
+
 def load(task: str, target: str) -> list[dict] | None:
+    """The task's results on the target: the one command's JSON, or else the per-model
+    parts stored so far (--per-model), in models_of order."""
     path = RESULTS / f"{TASK_DIRS[task]}-{target}.json"
-    return json.loads(path.read_text())["results"] if path.exists() else None
+    if path.exists():
+        return json.loads(path.read_text())["results"]
+    parts = [part_path(task, target, m) for m in models_of(task)]
+    got = [r for p in parts if p.exists() for r in json.loads(p.read_text())["results"]]
+    return got or None
+
+
+def missing_models(task: str, target: str) -> list[str]:
+    if (RESULTS / f"{TASK_DIRS[task]}-{target}.json").exists():
+        return []
+    return [m for m in models_of(task) if not part_path(task, target, m).exists()]
+
+
+def commands_of(task: str, target: str) -> list[list[str]]:
+    """The commands whose JSON the table of (task, target) shows."""
+    if (RESULTS / f"{TASK_DIRS[task]}-{target}.json").exists():
+        return [mcu_args(task, target)]
+    return [part_args(task, target, m) for m in models_of(task) if part_path(task, target, m).exists()]
 
 
 def rows_of(task: str, results_by_target: dict[str, list[dict]]) -> list[str]:
@@ -130,7 +161,8 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
         by_target = {t: r for t, r in by_target.items() if r is not None}
         if not by_target:
             continue
-        cmds = ["hypersnn-codegen " + " ".join(shlex.quote(a) for a in mcu_args(task, t)) for t in by_target]
+        cmds = ["hypersnn-codegen " + " ".join(shlex.quote(a) for a in args)
+                for t in by_target for args in commands_of(task, t)]
         rows = rows_of(task, by_target)
         for rs in by_target.values():
             for r in rs:
@@ -144,10 +176,12 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
     machine = f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores"
     summary = (f"{runs} model x target runs, {total_inputs:,} inputs compared with the reference, "
                f"{total_mismatches} mismatches.")
-    missing = [f"{task} on {t}" for task in tasks for t in targets if load(task, t) is None]
+    missing = [f"{task} on {t}" if len(ms) == len(models_of(task)) else
+               f"{task} {', '.join(Path(m).stem for m in ms)} on {t}"
+               for task in tasks for t in targets for ms in [missing_models(task, t)] if ms]
     if missing:
-        summary += (" **Not run yet** (no results stored): " + ", ".join(missing) + "; run `bench_mcu.py --tasks "
-                    "TASK --targets TARGET` for them.")
+        summary += (" **Not run yet** (no results stored): " + "; ".join(missing) + ". Run `bench_mcu.py --tasks "
+                    "TASK --targets TARGET [--per-model]` for them.")
     print("\n" + summary)
     template = (ROOT / "benchmarks" / "mcu.md.in").read_text()
     text = (template.replace("@SUMMARY@", summary).replace("@ACCEPTANCE@", "\n".join(acceptance()))
@@ -162,10 +196,20 @@ def main() -> None:
     ap.add_argument("--targets", default=",".join(TARGETS))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--docs-only", action="store_true", help="only rebuild the table and docs from the stored JSON")
+    ap.add_argument("--per-model", action="store_true",
+                    help="one mcu command per model, each with its own JSON under results/mcu/parts/; models "
+                         "whose JSON exists are skipped, so an interrupted run resumes (each command already "
+                         "runs one emulator per core: use --jobs 1)")
     a = ap.parse_args()
     tasks, targets = a.tasks.split(","), a.targets.split(",")
     walls: dict = {}
-    if not a.docs_only:
+    if a.per_model and not a.docs_only:
+        PARTS.mkdir(parents=True, exist_ok=True)
+        jobs = [(task, t, m) for task in tasks for t in targets for m in missing_models(task, t)]
+        with ThreadPoolExecutor(a.jobs) as pool:
+            for job, wall in zip(jobs, pool.map(lambda j: run(part_args(*j)), jobs)):
+                walls[job] = wall
+    elif not a.docs_only:
         RESULTS.mkdir(parents=True, exist_ok=True)
         # the slow ones first (AVR, LunarLander), so the two workers finish together
         jobs = sorted(((task, t) for task in tasks for t in targets),

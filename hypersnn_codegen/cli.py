@@ -67,6 +67,18 @@ def cmd_train(a) -> int:
     return 0
 
 
+def cmd_train_classifier(a) -> int:
+    from .train_classifier import FULL, QUICK, parse_hidden, train_classifier
+
+    out = Path(a.out)
+    if out.exists() and out.is_dir():
+        raise HypersnnError(f"--out {a.out}: is a directory; give a checkpoint file path")
+    command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
+    train_classifier(a.data, str(out), config=a.config, T=a.T, hidden=parse_hidden(a.hidden), seed=a.seed,
+                     progress=not a.quiet, command=command, budget=QUICK if a.quick else FULL)
+    return 0
+
+
 def cmd_export(a) -> int:
     from .codegen import export
 
@@ -89,7 +101,8 @@ def cmd_verify(a) -> int:
                   "in the C (report above)", file=sys.stderr)
         return r.returncode
     result = verify(a.model, episodes=a.episodes, max_steps=a.max_steps, seed=a.seed,
-                    random_inputs=a.random_inputs, progress=not a.quiet, name=a.name, sanitize=a.sanitize)
+                    random_inputs=a.random_inputs, progress=not a.quiet, name=a.name, sanitize=a.sanitize,
+                    data=a.data)
     if a.json:
         _write_json(a.json, result)
     bad = result["mismatches"] + result["random_mismatches"] + result["edge_mismatches"]
@@ -97,16 +110,32 @@ def cmd_verify(a) -> int:
 
 
 def cmd_evaluate(a) -> int:
-    from .evaluate import evaluate_model, table
+    from .evaluate import confusion_text, evaluate_model, plot_confusion, table
+
+    if a.plots and Path(a.plots).exists() and not Path(a.plots).is_dir():
+        raise HypersnnError(f"--plots {a.plots}: exists and is not a directory")
 
     results = []
     for path in a.models:
         results.append(evaluate_model(path, episodes=a.episodes, seed=a.seed, max_steps=a.max_steps,
-                                      backend=a.backend))
+                                      backend=a.backend, data=a.data))
+        r = results[-1]
         if not a.quiet and len(a.models) > 1:
-            print(f"{path}: {results[-1]['reward_mean']:.2f} +- {results[-1]['reward_std']:.2f}",
-                  file=sys.stderr)
+            score = f"{r['accuracy']:.2f}%" if "accuracy" in r else f"{r['reward_mean']:.2f} +- {r['reward_std']:.2f}"
+            print(f"{path}: {score}", file=sys.stderr)
     print(table(results))
+    command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
+    for r in results:
+        if "accuracy" not in r:
+            continue
+        if not a.quiet:
+            print(f"\n{r['model']}: confusion matrix on {r['samples']} test samples ({r['dataset']})\n")
+            print(confusion_text(r))
+        if a.plots:
+            png = Path(a.plots) / f"{Path(r['model']).stem}-{r['backend']}-confusion.png"
+            plot_confusion(r, png, command)
+            if not a.quiet:
+                print(f"wrote {png}", file=sys.stderr)
     if a.json:
         _write_json(a.json, {"results": results})
     return 0
@@ -213,6 +242,27 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=cmd_train)
 
+    tc = sub.add_parser("train-classifier", help="train a classifier (supervised; SNN, HDC) on a data set",
+                        description="Train an MLP with the clamp-and-quantize activation on a labelled data "
+                                    "set and convert it exactly as the control policies are (integer SNN, "
+                                    "HDC output by Algorithm 3, pruning). The checkpoint works with export, "
+                                    "verify, evaluate, report and mcu. Data sources: digits (scikit-learn's, "
+                                    "offline), uci-har:DIR, isolet:DIR, fashion-mnist:DIR (local files in "
+                                    "their published formats; docs/classification.md).")
+    tc.add_argument("--data", required=True, metavar="SOURCE",
+                    help="digits, uci-har:DIR, isolet:DIR or fashion-mnist:DIR")
+    tc.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
+    tc.add_argument("--config", default="snn8-hdc",
+                    help="mlp-fp32, snn32, snn8, snn32-hdc or snn8-hdc (default snn8-hdc)")
+    tc.add_argument("--T", type=int, default=1, help="SNN time steps (default 1; the paper uses 1..2)")
+    tc.add_argument("--hidden", default="128", metavar="N,...",
+                    help="hidden layer widths, e.g. 128 or 256,128 (default 128)")
+    tc.add_argument("--seed", type=_positive, default=0,
+                    help="seed for the weights and the validation split (default 0)")
+    tc.add_argument("--quick", action="store_true", help="smoke-test budget; not for real models")
+    tc.add_argument("--quiet", action="store_true", help="no progress bar")
+    tc.set_defaults(func=cmd_train_classifier)
+
     e = sub.add_parser("export", help="write the model as header-only C",
                        description="Render MODEL as header-only fixed-point C: DIR/NAME.h plus the "
                                    "runtime header it includes (DIR alone compiles).")
@@ -233,6 +283,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="episode step cap (default: the paper's cap for the task, e.g. CartPole 2000)")
     ev.add_argument("--backend", choices=("reference", "c"), default="reference",
                     help="who acts: the Python reference (default) or the exported C compiled with gcc")
+    ev.add_argument("--data", default=None, metavar="SOURCE",
+                    help="classifiers: the data source whose test set to score (default: the one the "
+                         "checkpoint names)")
+    ev.add_argument("--plots", default=None, metavar="DIR",
+                    help="classifiers: write DIR/MODEL-BACKEND-confusion.png")
     ev.add_argument("--json", default=None, help="write the results (with every episode's reward) as JSON")
     ev.add_argument("--quiet", action="store_true", help="only the table")
     ev.set_defaults(func=cmd_evaluate)
@@ -253,6 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--sanitize", action="store_true",
                    help="build the C with AddressSanitizer and UndefinedBehaviorSanitizer (float-cast-overflow "
                         "included); a report stops the run with exit status 3")
+    v.add_argument("--data", default=None, metavar="SOURCE",
+                   help="classifiers: the data source whose test set to compare on (default: the one the "
+                        "checkpoint names)")
     v.add_argument("--json", default=None, help="write the results as JSON to this file")
     v.add_argument("--name", default=None, help=argparse.SUPPRESS)
     v.add_argument("--quiet", action="store_true", help="no progress bar")

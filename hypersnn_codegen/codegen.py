@@ -223,7 +223,33 @@ def _render_float(env: jinja2.Environment, model: FloatModel, name: str, source:
                layers=views, last_output=previous)
     header = env.get_template("float_model.h.j2").render(ctx)
     runtime = (runtime_dir() / RUNTIME_HEADER).read_text()
-    return {f"{name}.h": re.sub(r"\n{3,}", "\n\n", header), RUNTIME_HEADER: runtime}
+    return {f"{name}.h": _avr_object_check(re.sub(r"\n{3,}", "\n\n", header), name), RUNTIME_HEADER: runtime}
+
+
+_CTYPE_BYTES = {"int8_t": 1, "uint8_t": 1, "int16_t": 2, "uint16_t": 2, "int32_t": 4, "uint32_t": 4,
+                "int64_t": 8, "float": 4}
+_TABLE = re.compile(r"^static const (\w+) (\w+)((?:\[\d+\])+) HSNN_FLASH", re.M)
+AVR_MAX_OBJECT = 32767  # avr-gcc: size_t is 16 bits and one object may not exceed PTRDIFF_MAX
+
+
+def _avr_object_check(header: str, name: str) -> str:
+    """A header whose largest table exceeds avr-gcc's object size limit gets an #error
+    for AVR naming that table, in place of avr-gcc's "size of array is too large". The
+    sizes are read from the table declarations themselves; other headers are unchanged."""
+    sizes = []
+    for ctype, table, dims in _TABLE.findall(header):
+        n = _CTYPE_BYTES[ctype]
+        for d in re.findall(r"\d+", dims):
+            n *= int(d)
+        sizes.append((n, table))
+    if not sizes or max(sizes)[0] <= AVR_MAX_OBJECT:
+        return header
+    n, table = max(sizes)
+    check = ("#if defined(__AVR__)\n"
+             f"#error \"{name}.h: table {table} is {n} bytes; avr-gcc allows at most {AVR_MAX_OBJECT} bytes per "
+             "object (export a narrower network for AVR)\"\n#endif\n")
+    return re.sub(r'^(#include "hypersnn_runtime\.h"[^\n]*\n)', lambda m: m.group(1) + check, header, count=1,
+                  flags=re.M)
 
 
 def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dict[str, str]:
@@ -247,7 +273,7 @@ def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dic
                                  else []) + [1]),
                spiking_layers=[v for v in views if v.get("kind") == "spiking"])
     header = env.get_template("model.h.j2").render(ctx)
-    header = re.sub(r"\n{3,}", "\n\n", header)
+    header = _avr_object_check(re.sub(r"\n{3,}", "\n\n", header), name)
     runtime = (runtime_dir() / RUNTIME_HEADER).read_text()
     return {f"{name}.h": header, RUNTIME_HEADER: runtime}
 

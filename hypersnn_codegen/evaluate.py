@@ -1,13 +1,19 @@
-"""`evaluate`: mean +- std reward of one or more models over seeded episodes.
+"""`evaluate`: mean +- std reward of one or more models over seeded episodes, or a
+classifier's accuracy and confusion matrix on its test set.
 
 The episodes are fixed by (task, seed, episodes, step cap): episode k starts from
 `reset(seed=seed + k)`, so every model and both backends see the same initial states.
-The default cap is the paper's for the task (tasks.py), not Gymnasium's.
+The default cap is the paper's for the task (tasks.py), not Gymnasium's. A classifier
+(task "classify:NAME") is scored on every sample of its data source's test set, which
+training never saw (the source is in the checkpoint's metadata, or given with --data).
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
+
+import numpy as np
 
 from .errors import HypersnnError
 
@@ -28,8 +34,113 @@ def default_max_steps(env_id: str) -> int:
     return int(spec.max_episode_steps or 1000)
 
 
+def is_classifier(task: str) -> bool:
+    """Whether a checkpoint's task names a data set ("classify:NAME") rather than a
+    Gymnasium environment."""
+    return task.startswith("classify:")
+
+
+def classifier_data(ck: dict, data: str | None = None, where: str = "model"):
+    """The data set a classifier checkpoint was trained on (its metadata's source), or
+    `data`; refused when its feature or class count differs from the model's."""
+    from .datasets import load
+
+    spec = data or ck.get("metadata", {}).get("data")
+    if not isinstance(spec, str) or not spec:
+        raise HypersnnError(f"{where}: the checkpoint names no data source; give --data SOURCE")
+    ds = load(spec)
+    arch = ck["architecture"]
+    if ds.n_features != arch["n_inputs"] or ds.n_classes != arch["n_actions"]:
+        raise HypersnnError(f"{where}: data source {spec!r} has {ds.n_features} features and {ds.n_classes} "
+                            f"classes; the model takes {arch['n_inputs']} inputs and has {arch['n_actions']} classes")
+    return ds
+
+
+def percent_correct(y_true: np.ndarray, y_pred: np.ndarray) -> float:
+    """Accuracy in percent, as 100 * correct / total: the one formula every command uses,
+    so train-classifier's metadata, evaluate, verify and report give equal floats."""
+    correct = int(np.count_nonzero(np.asarray(y_pred) == np.asarray(y_true)))
+    return 100.0 * correct / len(y_true) if len(y_true) else 0.0
+
+
+def accuracy(predict, x: np.ndarray, y: np.ndarray) -> float:
+    """Percentage of samples `predict` classifies correctly."""
+    return percent_correct(y, predict(x))
+
+
+def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray, n_classes: int) -> np.ndarray:
+    """counts[true class, predicted class]."""
+    m = np.zeros((n_classes, n_classes), dtype=np.int64)
+    np.add.at(m, (np.asarray(y_true, dtype=np.int64), np.asarray(y_pred, dtype=np.int64)), 1)
+    return m
+
+
+def evaluate_classifier(path: str, ck: dict, model, policy, backend: str, data: str | None = None) -> dict:
+    ds = classifier_data(ck, data, str(path))
+    t0 = time.perf_counter()
+    predicted = np.asarray(policy(ds.x_test))
+    wall = time.perf_counter() - t0
+    confusion = confusion_matrix(ds.y_test, predicted, ds.n_classes)
+    acc = percent_correct(ds.y_test, predicted)
+    return {"model": str(path), "task": ck["task"], "config": ck["config"], "T": ck["T"],
+            "backend": backend, "data": ds.source, "dataset": ds.description, "samples": int(len(ds.y_test)),
+            "accuracy": acc, "class_names": list(ds.class_names), "confusion": confusion.tolist(),
+            "wall_time_s": round(wall, 2)}
+
+
+def confusion_text(result: dict) -> str:
+    """The confusion matrix as a markdown table (rows: true class, columns: predicted)."""
+    names = result["class_names"]
+    rows = ["| true \\ predicted | " + " | ".join(names) + " | recall |",
+            "|---|" + "---|" * (len(names) + 1)]
+    for name, counts in zip(names, result["confusion"]):
+        total = sum(counts)
+        recall = f"{100 * counts[names.index(name)] / total:.1f}%" if total else "-"
+        rows.append(f"| {name} | " + " | ".join(str(c) for c in counts) + f" | {recall} |")
+    return "\n".join(rows)
+
+
+def plot_confusion(result: dict, path: str | Path, command: str = "") -> None:
+    """PNG of the confusion matrix, counts in the cells, the command that made it at the
+    foot; written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import textwrap
+
+    from .robustness import _atomic
+
+    m = np.asarray(result["confusion"])
+    names = result["class_names"]
+    n = len(names)
+    size = max(4.0, 0.45 * n + 2.5)
+    fig, ax = plt.subplots(figsize=(size, size * 0.9))
+    ax.imshow(m, cmap="Blues")
+    ax.set_xticks(range(n), names, rotation=90 if max(map(len, names)) > 2 else 0)
+    ax.set_yticks(range(n), names)
+    ax.set_xlabel("predicted class")
+    ax.set_ylabel("true class")
+    top = m.max() if m.size else 0
+    if n <= 30:
+        for i in range(n):
+            for j in range(n):
+                if m[i, j]:
+                    ax.text(j, i, str(m[i, j]), ha="center", va="center", fontsize=7,
+                            color="white" if m[i, j] > top / 2 else "black")
+    ax.set_title(f"{Path(result['model']).name} ({result['config']}, T={result['T']}, {result['backend']}): "
+                 f"{result['accuracy']:.2f}% of {result['samples']}", fontsize=9)
+    lines = textwrap.wrap(command, 90) if command else []
+    fig.tight_layout(rect=(0, 0.03 * len(lines), 1, 1))
+    if lines:
+        fig.text(0.01, 0.005, "\n".join(lines), fontsize=6, family="monospace", va="bottom")
+    _atomic(Path(path), lambda fh: fig.savefig(fh, format="png", dpi=120), binary=True)
+    plt.close(fig)
+
+
 def evaluate_model(path: str, episodes: int = 100, seed: int = 0, max_steps: int | None = None,
-                   backend: str = "reference") -> dict:
+                   backend: str = "reference", data: str | None = None) -> dict:
     from .checkpoint import build_model, read
     from .codegen import default_name
     from .rollout import run_episodes
@@ -40,6 +151,14 @@ def evaluate_model(path: str, episodes: int = 100, seed: int = 0, max_steps: int
         raise HypersnnError(f"--episodes {episodes}: expected >= 1")
     ck = read(path)
     model = build_model(ck)
+    if is_classifier(ck["task"]):
+        if backend == "c":
+            from .verify import CompiledModel
+
+            policy = CompiledModel(model, default_name(path)).act_batch
+        else:
+            policy = model.act_batch
+        return evaluate_classifier(path, ck, model, policy, backend, data)
     cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
     if cap < 1:
         raise HypersnnError(f"--max-steps {cap}: expected >= 1")
@@ -61,8 +180,14 @@ def evaluate_model(path: str, episodes: int = 100, seed: int = 0, max_steps: int
 
 
 def table(results: list[dict]) -> str:
+    """One row per model; a classifier's row gives its test samples and accuracy in the
+    episodes and reward columns."""
     head = ["model", "task", "config", "T", "backend", "episodes", "cap", "reward (mean +- std)"]
-    rows = [[r["model"], r["task"], r["config"], str(r["T"]), r["backend"], str(r["episodes"]),
+    if any("accuracy" in r for r in results):
+        head[5:] = ["episodes / samples", "cap", "reward (mean +- std) / accuracy"]
+    rows = [[r["model"], r["task"], r["config"], str(r["T"]), r["backend"], str(r["samples"]), "-",
+             f"{r['accuracy']:.2f}%"] if "accuracy" in r else
+            [r["model"], r["task"], r["config"], str(r["T"]), r["backend"], str(r["episodes"]),
              str(r["max_steps"]), f"{r['reward_mean']:.2f} +- {r['reward_std']:.2f}"] for r in results]
     widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
     line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"  # noqa: E731

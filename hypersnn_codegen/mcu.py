@@ -30,14 +30,17 @@ from .errors import HypersnnError
 
 TARGETS = {
     "cortex-m0plus": {"cflags": ["-mcpu=cortex-m0plus", "-mthumb", "-mfloat-abi=soft"], "machine": "microbit",
-                      "ld": "microbit.ld", "batch": 1500},
+                      "ld": "microbit.ld", "batch": 1500, "input_bytes": 48_000},
     "cortex-m3": {"cflags": ["-mcpu=cortex-m3", "-mthumb", "-mfloat-abi=soft"], "machine": "mps2-an385",
-                  "ld": "mps2.ld", "batch": 20000},
+                  "ld": "mps2.ld", "batch": 20000, "input_bytes": 2_560_000},
     "cortex-m4f": {"cflags": ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"],
-                   "machine": "mps2-an386", "ld": "mps2.ld", "batch": 20000},
+                   "machine": "mps2-an386", "ld": "mps2.ld", "batch": 20000, "input_bytes": 2_560_000},
     # 8-bit AVR, int is 16 bits: the ATmega2560 (256 KB flash, 8 KB RAM) under simavr
     # simulated UART: the check sends one digest per trace field (HSNN_DIGEST), not every value
-    "avr": {"cflags": ["-mmcu=atmega2560"], "mcu": "atmega2560", "batch": 1000, "digest": True},
+    # batch: inputs per emulator run, at most input_bytes of float32 inputs in flash (a
+    # 64-feature classifier's batches are smaller than a 4-input policy's)
+    "avr": {"cflags": ["-mmcu=atmega2560"], "mcu": "atmega2560", "batch": 1000, "input_bytes": 32_000,
+            "digest": True},
 }
 ANSI = re.compile(r"\x1b\[[0-9;]*m")
 CC = "arm-none-eabi-gcc"
@@ -145,7 +148,7 @@ class Firmware:
         Every trace value is compared, or, where the target sends digests (AVR), a
         64-bit digest of each trace field's values; the actions always as values. The
         batches run `jobs` emulators at once (default: one per core)."""
-        batch = self.spec["batch"]
+        batch = max(1, min(self.spec["batch"], self.spec["input_bytes"] // (4 * max(self.model.n_inputs, 1))))
         chunks = [obs[start:start + batch] for start in range(0, len(obs), batch)]
         jobs = max(1, min(jobs or os.cpu_count() or 1, len(chunks)))
         with ThreadPoolExecutor(jobs) as pool:
@@ -272,7 +275,9 @@ def field_digests(trace: dict[str, np.ndarray], fields) -> np.ndarray:
 
 
 def observations(model, kind: str, episodes_steps: int = 500, random_count: int = 10_000, seed: int = 0,
-                 env_id: str | None = None) -> np.ndarray:
+                 env_id: str | None = None, samples: np.ndarray | None = None) -> np.ndarray:
+    """The inputs of one check: "trace" the first `episodes_steps` observations of a
+    reference episode (a classifier: of `samples`, its test set), "random", or "edge"."""
     from .rollout import run_episodes
     from .verify import edge_observations, random_observations
 
@@ -280,6 +285,8 @@ def observations(model, kind: str, episodes_steps: int = 500, random_count: int 
         return random_observations(model, np.random.default_rng(seed), random_count)
     if kind == "edge":
         return edge_observations(model, np.random.default_rng(seed))
+    if kind == "trace" and samples is not None:
+        return np.ascontiguousarray(samples[:episodes_steps], dtype=np.float32)
     if kind == "trace":
         seen: list[np.ndarray] = []
         run_episodes(model.act_batch, env_id, 1, seed, episodes_steps, on_step=lambda o, a: seen.append(o))
@@ -292,19 +299,23 @@ def run_mcu(path: str, target: str, inputs: list[str], opt: str = "-Os", random_
     from .checkpoint import build_model, read
     from .codegen import default_name
 
+    from .evaluate import classifier_data, is_classifier
+
     ck = read(path)
     model = build_model(ck)
+    # a classifier's "trace" is the start of its test set (there is no episode to run)
+    samples = classifier_data(ck, where=str(path)).x_test if is_classifier(ck["task"]) else None
     fw = Firmware(model, default_name(path), target, opt)
     t0 = time.perf_counter()
     result = {"model": str(path), "target": target, "opt": opt, "config": ck["config"], "task": ck["task"]}
     checks = {}
     for kind in inputs:
-        obs = observations(model, kind, random_count=random_count, seed=seed, env_id=ck["task"])
+        obs = observations(model, kind, random_count=random_count, seed=seed, env_id=ck["task"], samples=samples)
         checks[kind] = fw.check(obs)
     result["inputs"] = {k: v["inputs"] for k, v in checks.items()}
     result["mismatches"] = sum(v["mismatches"] for v in checks.values())
     result["mismatched_fields"] = sorted({f for v in checks.values() for f in v["fields"]})
-    probe = observations(model, "trace", episodes_steps=1, env_id=ck["task"], seed=seed)
+    probe = observations(model, "trace", episodes_steps=1, env_id=ck["task"], seed=seed, samples=samples)
     result.update(fw.sizes(probe))
     # AVR: CPU cycles (simavr has no instruction trace we count); Cortex-M: instructions
     unit = "cycles" if target == "avr" else "instructions"

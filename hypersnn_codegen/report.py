@@ -23,6 +23,8 @@ from fractions import Fraction
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
+
 from .errors import HypersnnError
 from .layers import (OP_KINDS, FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout,
                      SpikingLinear)
@@ -160,10 +162,9 @@ def structure(model) -> str:
     return ", ".join(parts)
 
 
-def measure_activity(model, env_id: str, episodes: int, seed: int, max_steps: int) -> tuple[list[dict], dict]:
-    """Mean activity per inference over `episodes` reference episodes, and their rewards."""
-    from .rollout import run_episodes
-
+def _activity_meter(model):
+    """(policy, mean activity so far): the policy acts like the reference and tallies each
+    layer's activity per inference."""
     totals = [dict() for _ in model.layers]
     count = [0]
 
@@ -176,10 +177,27 @@ def measure_activity(model, env_id: str, episodes: int, seed: int, max_steps: in
         count[0] += n
         return tr["action"]
 
+    return policy, lambda: [{k: v / max(count[0], 1) for k, v in t.items()} for t in totals]
+
+
+def measure_activity(model, env_id: str, episodes: int, seed: int, max_steps: int) -> tuple[list[dict], dict]:
+    """Mean activity per inference over `episodes` reference episodes, and their rewards."""
+    from .rollout import run_episodes
+
+    policy, activity = _activity_meter(model)
     rewards, steps = run_episodes(policy, env_id, episodes, seed, max_steps)
-    activity = [{k: v / max(count[0], 1) for k, v in t.items()} for t in totals]
-    return activity, {"mean": float(rewards.mean()), "std": float(rewards.std()), "episodes": episodes,
-                      "seed": seed, "max_steps": max_steps, "inferences": int(steps)}
+    return activity(), {"mean": float(rewards.mean()), "std": float(rewards.std()), "episodes": episodes,
+                        "seed": seed, "max_steps": max_steps, "inferences": int(steps)}
+
+
+def measure_classifier_activity(model, ds) -> tuple[list[dict], dict]:
+    """Mean activity per inference over a classifier's test set, and its accuracy there."""
+    policy, activity = _activity_meter(model)
+    predicted = np.concatenate([policy(ds.x_test[i:i + 4096]) for i in range(0, len(ds.y_test), 4096)])
+    from .evaluate import percent_correct
+
+    return activity(), {"accuracy": percent_correct(ds.y_test, predicted), "samples": int(len(ds.y_test)),
+                        "inferences": int(len(ds.y_test))}
 
 
 def model_cost(model, table: dict, activity: list[dict] | None = None) -> dict:
@@ -220,7 +238,7 @@ def config_label(ck: dict) -> str:
 def report(paths: list[str], spike_rate: str = "worst", episodes: int = 100, seed: int = 0,
            max_steps: int | None = None, energy_table: str | None = None) -> dict:
     from .checkpoint import build_model, read
-    from .evaluate import default_max_steps
+    from .evaluate import classifier_data, default_max_steps, is_classifier
 
     if spike_rate not in SPIKE_RATES:
         raise HypersnnError(f"--spike-rate {spike_rate!r}: expected one of {', '.join(SPIKE_RATES)}")
@@ -234,12 +252,19 @@ def report(paths: list[str], spike_rate: str = "worst", episodes: int = 100, see
         entry = {"path": str(path), "task": ck["task"], "config": ck["config"], "T": ck["T"],
                  "label": config_label(ck), "structure": structure(model), "spike_rate": spike_rate}
         activity = None
-        if spike_rate == "measured":
+        meta = ck.get("metadata", {})
+        if is_classifier(ck["task"]):
+            if spike_rate == "measured":
+                activity, acc = measure_classifier_activity(model, classifier_data(ck, where=str(path)))
+                entry["accuracy"] = dict(acc, source="measured by this report on the test set (reference)")
+            elif "test_accuracy" in meta:
+                entry["accuracy"] = {"accuracy": meta["test_accuracy"], "samples": meta.get("test_samples"),
+                                     "source": "checkpoint metadata (train-classifier's test set)"}
+        elif spike_rate == "measured":
             cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
             activity, reward = measure_activity(model, ck["task"], episodes, seed, cap)
             entry["reward"] = dict(reward, source="measured by this report (reference)")
         else:
-            meta = ck.get("metadata", {})
             if "eval_reward_mean" in meta:
                 entry["reward"] = {"mean": meta["eval_reward_mean"], "std": meta.get("eval_reward_std"),
                                    "episodes": meta.get("eval_episodes"), "seed": meta.get("eval_seed"),
@@ -334,7 +359,9 @@ def comparison_table(models: list[dict]) -> str:
     for g in groups:
         head += [f"{g} adds", f"{g} mults", f"{g} XOR", f"{g} energy"]
     measured = any(m["spike_rate"] == "measured" for m in models)
-    head += ["total", "worst case" if measured else "", "% of mlp-fp32", "paper total", "reward"]
+    classifiers = any("accuracy" in m for m in models)
+    head += ["total", "worst case" if measured else "", "% of mlp-fp32", "paper total",
+             "accuracy" if classifiers else "reward"]
     head = [h for h in head if h]
     rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m in models:
@@ -354,8 +381,8 @@ def comparison_table(models: list[dict]) -> str:
         cells.append("-" if ratio is None else f"{100 * ratio:.2f}%")
         paper = m["paper_total_energy_pj"]
         cells.append("-" if paper is None else fmt_pj(paper))
-        rw = m.get("reward")
-        cells.append("-" if not rw else f"{rw['mean']:.2f}")
+        rw, acc = m.get("reward"), m.get("accuracy")
+        cells.append(f"{acc['accuracy']:.2f}%" if acc else "-" if not rw else f"{rw['mean']:.2f}")
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -375,9 +402,12 @@ def size_table(models: list[dict]) -> str:
 def markdown(result: dict, details: bool = True) -> str:
     out = []
     rate = result["spike_rate"]
+    where = (f"{result['measurement']['episodes']} episodes from seed {result['measurement']['seed']}"
+             if not all("accuracy" in m for m in result["models"]) else "")
+    if any("accuracy" in m for m in result["models"]):
+        where += ("; " if where else "") + "classifiers: every sample of their test set"
     out.append(f"Energy table: {result['energy_table']['name']}. Spike rate: {rate}"
-               + (f" ({result['measurement']['episodes']} episodes from seed {result['measurement']['seed']})"
-                  if rate == "measured" else " (every neuron fires at every step)") + ".")
+               + (f" ({where})" if rate == "measured" else " (every neuron fires at every step)") + ".")
     if details:
         for m in result["models"]:
             out += ["", f"### {m['path']} ({m['task']}, {m['label']}, T={m['T']})", "", layer_table(m)]

@@ -30,21 +30,17 @@ from .checkpoint import CONFIGS, build_model, save
 from .convert import input_scale
 from .datasets import Dataset, load
 from .errors import HypersnnError
+from .evaluate import accuracy
 from .tasks import Task
 from .train import (PolicyNet, QuantSpec, _checkpoint_dict, _cross_entropy, _integer_model, _log, _progress,
                     _torch_policy, _versions, config_bits, stage_runner, train_hdc)
 
-CLASSIFIER_PREFIX = "classify:"
+CLASSIFIER_PREFIX = "classify:"  # evaluate.is_classifier
 DEFAULT_HIDDEN = (128,)
 # Pruning may cost at most this many points of validation accuracy: a classifier's
 # score is its accuracy, and half a point is within the noise of a few-hundred-sample
 # validation split.
 PRUNE_TOLERANCE_POINTS = 0.5
-
-
-def is_classifier(task: str) -> bool:
-    """Whether a checkpoint's task names a data set rather than a Gymnasium environment."""
-    return task.startswith(CLASSIFIER_PREFIX)
 
 
 @dataclass(frozen=True)
@@ -95,18 +91,6 @@ def validation_split(y: np.ndarray, fraction: float, seed: int) -> tuple[np.ndar
         val.append(idx[:k])
         fit.append(idx[k:])
     return np.sort(np.concatenate(fit)), np.sort(np.concatenate(val))
-
-
-def accuracy(predict, x: np.ndarray, y: np.ndarray) -> float:
-    """Percentage of samples classified correctly."""
-    return float(100.0 * np.mean(np.asarray(predict(x)) == y)) if y.size else 0.0
-
-
-def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray, n_classes: int) -> np.ndarray:
-    """counts[true class, predicted class]."""
-    m = np.zeros((n_classes, n_classes), dtype=np.int64)
-    np.add.at(m, (y_true.astype(np.int64), y_pred.astype(np.int64)), 1)
-    return m
 
 
 def parse_hidden(text: str) -> tuple[int, ...]:

@@ -276,12 +276,14 @@ def random_observations(model, rng: np.random.Generator, count: int) -> np.ndarr
 
 def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, seed: int = 0,
            random_inputs: int = 100_000, progress: bool = True, log=print, name: str | None = None,
-           sanitize: bool = False) -> dict:
-    """Compare the compiled C with the reference: closed loop, edge values, random inputs.
+           sanitize: bool = False, data: str | None = None) -> dict:
+    """Compare the compiled C with the reference: closed loop (a classifier: every sample of
+    its test set instead), edge values, random inputs.
     sanitize: build the C with SANITIZE_FLAGS (the process must have the ASan runtime
-    loaded: `hypersnn-codegen verify --sanitize` starts itself again with it)."""
+    loaded: `hypersnn-codegen verify --sanitize` starts itself again with it).
+    data: a classifier's data source, if not the one its checkpoint names."""
     from .checkpoint import build_model, read
-    from .evaluate import default_max_steps
+    from .evaluate import classifier_data, default_max_steps, is_classifier, percent_correct
     from .codegen import default_name
     from .rollout import run_episodes
 
@@ -290,6 +292,10 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
     ck = read(model_path)
     model = build_model(ck)
     task = ck["task"]
+    classifier = is_classifier(task)
+    ds = classifier_data(ck, data, str(model_path)) if classifier else None
+    if classifier:
+        episodes, max_steps = 0, 1  # no episodes: the test set is the closed loop's counterpart
     if max_steps is None:
         max_steps = default_max_steps(task)
     if max_steps < 1:
@@ -318,8 +324,20 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
     bar.close()
     reward_mean = float(rewards.mean()) if episodes else 0.0
     reward_std = float(rewards.std()) if episodes else 0.0
-    log(f"closed loop: {episodes} episodes (seeds from {seed}, cap {max_steps}), {steps} steps, "
-        f"{loop.mismatches} mismatches, reward {reward_mean:.2f} +- {reward_std:.2f}")
+    test = {}
+    if classifier:
+        chunk = 4096
+        t0 = time.perf_counter()
+        predicted = np.concatenate([compare(model, compiled, ds.x_test[i:i + chunk], loop)
+                                    for i in range(0, len(ds.y_test), chunk)])
+        loop_s, steps = time.perf_counter() - t0, int(len(ds.y_test))
+        test = {"data": ds.source, "test_samples": steps,
+                "test_accuracy": percent_correct(ds.y_test, predicted)}
+        log(f"test set: {steps} samples ({ds.description}), {loop.mismatches} mismatches, "
+            f"accuracy of the C {test['test_accuracy']:.2f}%")
+    else:
+        log(f"closed loop: {episodes} episodes (seeds from {seed}, cap {max_steps}), {steps} steps, "
+            f"{loop.mismatches} mismatches, reward {reward_mean:.2f} +- {reward_std:.2f}")
 
     rng = np.random.default_rng(seed)
     edges = edge_observations(model, rng)
@@ -349,6 +367,7 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
         "compiler": [os.path.basename(compiled.compiler), *compiled.flags], "sanitized": sanitize,
         "closed_loop_steps_per_s": steps / loop_s if loop_s > 0 else None,
         "random_comparisons_per_s": random_inputs / rand_s if rand_s > 0 and random_inputs else None,
+        **test,
     }
     total = loop.mismatches + rand_cmp.mismatches + edge_cmp.mismatches
     log("OK: the C is bit-exact with the reference" if total == 0 else

@@ -78,7 +78,9 @@ def test_instruction_count_of_nothing_is_zero():
 @pytest.mark.parametrize("opt", ["-Os", "-O2"])
 def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
     """avr-gcc (8-bit, 16-bit int): warning-free under -Werror, and no table copied to RAM
-    (HSNN_FLASH puts them in program memory, HSNN_RD_* reads them from there)."""
+    (HSNN_FLASH puts them in program memory, HSNN_RD_* reads them from there). A header
+    with a table beyond avr-gcc's 32,767-byte object limit (the digits FP32 baseline's
+    128x64 floats) stops with the #error that names it, not avr-gcc's own message."""
     import subprocess
 
     import hypersnn_codegen
@@ -88,6 +90,7 @@ def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
         pytest.fail("avr-gcc is required (bash scripts/setup-env.sh installs it)")
     paths = sorted(ROOT.glob("examples/*/*.pt"))  # every shipped model
     assert len(paths) >= 20
+    too_big = []
     for k, path in enumerate(paths):
         name = f"m{k}"
         d = tmp_path / name
@@ -98,10 +101,16 @@ def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
         elf = d / "t.elf"
         r = subprocess.run(["avr-gcc", "-mmcu=atmega328p", "-std=c99", opt, "-Wall", "-Wextra", "-Wpedantic",
                             "-Werror", "-I", str(d), str(d / "t.c"), "-o", str(elf)], capture_output=True, text=True)
+        if "avr-gcc allows at most" in (d / f"{name}.h").read_text():
+            first = next(line for line in r.stderr.splitlines() if "error" in line)
+            assert r.returncode != 0 and "avr-gcc allows at most 32767 bytes per object" in first, r.stderr
+            too_big.append(f"{path.parent.name}/{path.name}")
+            continue
         assert r.returncode == 0, r.stderr
         sizes = subprocess.run(["avr-size", "-A", str(elf)], capture_output=True, text=True).stdout
         data = [int(line.split()[1]) for line in sizes.splitlines() if line.startswith(".data ")]
         assert data in ([], [0]), sizes  # nothing initialised in RAM: the tables stay in flash
+    assert too_big == ["digits/mlp-fp32.pt"]
 
 
 @pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m3", "cortex-m4f"])
