@@ -1,7 +1,7 @@
 """10,000,000 random and adversarial observations per shipped model, through the C built
 with AddressSanitizer and UndefinedBehaviorSanitizer, compared with the reference.
 
-    .venv/bin/python benchmarks/bench_hostile.py [--tasks CartPole-v1,...] [--inputs 10000000] [--missing-only] [--docs-only]
+    .venv/bin/python benchmarks/bench_hostile.py [--tasks CartPole-v1,...,classify:digits] [--inputs 10000000] [--missing-only] [--docs-only]
 
 For each shipped model it runs
 
@@ -29,7 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from shipped import TASK_DIRS, models_of  # noqa: E402
+from shipped import SHIPPED_DIRS, models_of  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "hostile"
 
@@ -42,7 +42,7 @@ def args_for(model: str, inputs: int) -> list[str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--tasks", default=",".join(TASK_DIRS))
+    ap.add_argument("--tasks", default=",".join(SHIPPED_DIRS))
     ap.add_argument("--inputs", type=int, default=10_000_000)
     ap.add_argument("--docs-only", action="store_true", help="only rewrite the table from the stored JSON")
     ap.add_argument("--missing-only", action="store_true",

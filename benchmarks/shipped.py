@@ -8,6 +8,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 TASK_DIRS = {"CartPole-v1": "cartpole", "Acrobot-v1": "acrobot", "MountainCar-v0": "mountaincar",
              "LunarLander-v3": "lunarlander"}
+# the classifiers (train-classifier), beside the control tasks
+CLASSIFIER_DIRS = {"classify:digits": "digits"}
+SHIPPED_DIRS = {**TASK_DIRS, **CLASSIFIER_DIRS}
 CONFIG_ORDER = ("mlp-fp32", "snn32", "snn8", "snn32-hdc", "snn8-hdc")
 # our headline models per task, by file stem (LunarLander's files carry their T)
 HEADLINE_STEMS = {"CartPole-v1": ["snn8-hdc"], "Acrobot-v1": ["snn8-hdc"], "MountainCar-v0": ["snn8-hdc"],
@@ -17,7 +20,7 @@ HEADLINE_STEMS = {"CartPole-v1": ["snn8-hdc"], "Acrobot-v1": ["snn8-hdc"], "Moun
 def models_of(task: str) -> list[str]:
     """The task's shipped checkpoints (paths relative to the repository), in the order of
     the paper's tables: configuration, then T."""
-    d = ROOT / "examples" / TASK_DIRS[task]
+    d = ROOT / "examples" / SHIPPED_DIRS[task]
 
     def key(p: Path):
         base, _, t = p.stem.partition("-T")

@@ -18,6 +18,7 @@ import numpy as np
 from .errors import HypersnnError
 
 BACKENDS = ("reference", "c")
+CLASSIFIER_PREFIX = "classify:"  # a classifier checkpoint's task: "classify:" + data set name
 
 
 def default_max_steps(env_id: str) -> int:
@@ -37,7 +38,7 @@ def default_max_steps(env_id: str) -> int:
 def is_classifier(task: str) -> bool:
     """Whether a checkpoint's task names a data set ("classify:NAME") rather than a
     Gymnasium environment."""
-    return task.startswith("classify:")
+    return task.startswith(CLASSIFIER_PREFIX)
 
 
 def classifier_data(ck: dict, data: str | None = None, where: str = "model"):

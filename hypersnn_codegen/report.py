@@ -402,10 +402,12 @@ def size_table(models: list[dict]) -> str:
 def markdown(result: dict, details: bool = True) -> str:
     out = []
     rate = result["spike_rate"]
-    where = (f"{result['measurement']['episodes']} episodes from seed {result['measurement']['seed']}"
-             if not all("accuracy" in m for m in result["models"]) else "")
-    if any("accuracy" in m for m in result["models"]):
-        where += ("; " if where else "") + "classifiers: every sample of their test set"
+    where = ""
+    if rate == "measured":
+        if not all("accuracy" in m for m in result["models"]):
+            where = f"{result['measurement']['episodes']} episodes from seed {result['measurement']['seed']}"
+        if any("accuracy" in m for m in result["models"]):
+            where += ("; " if where else "") + "classifiers: every sample of their test set"
     out.append(f"Energy table: {result['energy_table']['name']}. Spike rate: {rate}"
                + (f" ({where})" if rate == "measured" else " (every neuron fires at every step)") + ".")
     if details:

@@ -616,16 +616,6 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         torch.set_num_threads(threads)
 
 
-def code_book(n_classes: int, width: int, seed: int = 0) -> np.ndarray:
-    """float32 [n_classes, width] of 0/1: column j is 1 for a random half of the classes
-    (rounded down), drawn by `seed`; deterministic, so training reruns give the same code."""
-    rng = np.random.default_rng(seed)
-    code = np.zeros((n_classes, width), dtype=np.float32)
-    for j in range(width):
-        code[rng.permutation(n_classes)[: n_classes // 2], j] = 1.0
-    return code
-
-
 def train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, labelled, run_stage,
               validate, prune_tolerance: float | None = None, targets: tuple[str, ...] = HDC_TARGETS,
               epochs: int = HDC_EPOCHS, lr: float = HDC_LR, beta: float = HDC_BETA) -> dict:
@@ -636,7 +626,7 @@ def train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, 
     classifiers). validate(policy) -> (score, std); task.solved_reward is the score beyond
     which more rounds cannot help; pruning keeps the validation score within
     prune_tolerance of the unpruned one (default PRUNE_TOLERANCE * |solved reward|).
-    targets: the fine-tuning targets tried in turn ("rates", "labels", "code"); epochs and
+    targets: the fine-tuning targets tried in turn (of HDC_TARGETS); epochs and
     lr: of each fine-tuning round; beta: the logit scale of the soft Hamming decision.
 
     Each round tunes the hidden layers towards the current labels, then recomputes the
@@ -661,13 +651,6 @@ def train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, 
             # over t (the straight-through activation a_j stands for each step's spike)
             kept = (labels * mask[None, :]).astype(np.float32).reshape(n_act, T, width)
             code, bias = kept.sum(axis=1), kept.sum(axis=(1, 2))
-        elif state["kind"] == "code":
-            # a fixed error-correcting code: every neuron marks a random half of the
-            # classes, so class hypervectors differ in about half their positions (the
-            # classic HDC choice; with many classes one-class "rates" leave most pairs
-            # of classes apart by only their own few neurons)
-            code = code_book(n_act, width)
-            bias = code.sum(axis=1)
         else:
             # every neuron assigned to the class it fires most for: also gives gradient to
             # neurons whose positions are pruned now, so they can become useful

@@ -30,12 +30,11 @@ from .checkpoint import CONFIGS, build_model, save
 from .convert import input_scale
 from .datasets import Dataset, load
 from .errors import HypersnnError
-from .evaluate import accuracy
+from .evaluate import CLASSIFIER_PREFIX, accuracy
 from .tasks import Task
 from .train import (PolicyNet, QuantSpec, _checkpoint_dict, _cross_entropy, _integer_model, _log, _progress,
                     _torch_policy, _versions, config_bits, stage_runner, train_hdc)
 
-CLASSIFIER_PREFIX = "classify:"  # evaluate.is_classifier
 DEFAULT_HIDDEN = (128,)
 # Pruning may cost at most this many points of validation accuracy: a classifier's
 # score is its accuracy, and half a point is within the noise of a few-hundred-sample
@@ -58,7 +57,8 @@ class ClassifierBudget:
     hdc_lr: float = 3e-3
     # The soft Hamming decision's logit scale. Classes are many and hypervectors wide
     # here, so logit gaps are large; at the control policies' 1.0 the loss saturates on
-    # most samples (digits, 3 seeds: 94.0-95.3% test at 1.0, 96.7-97.3% at 0.25).
+    # most samples (digits, 128 hidden, T 1 and 2: 94.0-95.3% test at 1.0 with seed 0;
+    # 96.7-97.3% at 0.25 with seeds 0, 1 and 2).
     hdc_beta: float = 0.25
     hdc_targets: tuple[str, ...] = ("rates", "labels")
     validation_fraction: float = 0.15

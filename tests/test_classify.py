@@ -214,3 +214,16 @@ def test_classifier_errors_are_one_line(args, expected, tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("hypersnn-codegen: error:") and expected in lines[0], r.stderr
     assert not (tmp_path / "m.pt").exists()
+
+
+def test_shipped_snn8_hdc_is_what_its_recorded_command_trains(tmp_path):
+    """The shipped checkpoint is reproducible: its metadata's command, run again with
+    another --out, gives the same tensors."""
+    import shlex
+
+    ck = torch.load(SNN, weights_only=True)
+    args = shlex.split(ck["metadata"]["command"])[1:]
+    args[args.index("--out") + 1] = str(tmp_path / "again.pt")
+    r = run_cli(*args)
+    assert r.returncode == 0, r.stderr
+    assert _same(ck, torch.load(tmp_path / "again.pt", weights_only=True))
