@@ -230,24 +230,33 @@ _CTYPE_BYTES = {"int8_t": 1, "uint8_t": 1, "int16_t": 2, "uint16_t": 2, "int32_t
                 "int64_t": 8, "float": 4}
 _TABLE = re.compile(r"^static const (\w+) (\w+)((?:\[\d+\])+) HSNN_FLASH", re.M)
 AVR_MAX_OBJECT = 32767  # avr-gcc: size_t is 16 bits and one object may not exceed PTRDIFF_MAX
+AVR_MAX_TABLES = 65535  # pgm_read_* (16-bit addresses) reach only the first 64 KB of flash
 
 
 def _avr_object_check(header: str, name: str) -> str:
-    """A header whose largest table exceeds avr-gcc's object size limit gets an #error
-    for AVR naming that table, in place of avr-gcc's "size of array is too large". The
-    sizes are read from the table declarations themselves; other headers are unchanged."""
+    """A header whose largest table exceeds avr-gcc's object size limit, or whose tables
+    together exceed what pgm_read_* can address, gets an #error for AVR saying so (in place
+    of avr-gcc's "size of array is too large", or of silently wrong reads beyond 64 KB).
+    The sizes are read from the table declarations themselves; other headers are unchanged."""
     sizes = []
     for ctype, table, dims in _TABLE.findall(header):
         n = _CTYPE_BYTES[ctype]
         for d in re.findall(r"\d+", dims):
             n *= int(d)
         sizes.append((n, table))
-    if not sizes or max(sizes)[0] <= AVR_MAX_OBJECT:
+    if not sizes:
         return header
     n, table = max(sizes)
+    total = sum(size for size, _ in sizes)
+    if n > AVR_MAX_OBJECT:
+        problem = (f"table {table} is {n} bytes; avr-gcc allows at most {AVR_MAX_OBJECT} bytes per object")
+    elif total > AVR_MAX_TABLES:
+        problem = (f"the tables take {total} bytes; pgm_read_* on AVR reaches only the first "
+                   f"{AVR_MAX_TABLES + 1} bytes of flash")
+    else:
+        return header
     check = ("#if defined(__AVR__)\n"
-             f"#error \"{name}.h: table {table} is {n} bytes; avr-gcc allows at most {AVR_MAX_OBJECT} bytes per "
-             "object (export a narrower network for AVR)\"\n#endif\n")
+             f"#error \"{name}.h: {problem} (export a narrower network for AVR)\"\n#endif\n")
     return re.sub(r'^(#include "hypersnn_runtime\.h"[^\n]*\n)', lambda m: m.group(1) + check, header, count=1,
                   flags=re.M)
 

@@ -155,3 +155,28 @@ def test_example_firmware_builds_and_balances_the_pole(target, tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr + r.stdout
     assert "cartpole: the pole is up after step 500 of 500" in r.stdout + r.stderr
+
+
+def test_avr_build_stops_with_a_named_error_beyond_64_kb_of_tables(tmp_path):
+    """Every table fits avr-gcc's 32,767-byte object limit, but together they pass the 64 KB
+    that pgm_read_* can address: the header says so instead of reading wrong weights."""
+    import subprocess
+
+    from conftest import random_float_model
+    from hypersnn_codegen.codegen import render, write_files
+
+    if shutil.which("avr-gcc") is None:
+        pytest.fail("avr-gcc is required (bash scripts/setup-env.sh installs it)")
+    model = random_float_model(np.random.default_rng(3), n_in=90, widths=[90, 90], n_classes=2)  # 2 x 32,400 B
+    files = render(model, "big")
+    assert "pgm_read_* on AVR reaches only the first 65536 bytes of flash" in files["big.h"]
+    write_files(files, tmp_path)
+    (tmp_path / "t.c").write_text('#include "big.h"\nint main(void) { static float o[BIG_N_INPUTS]; '
+                                  "return big_act(o); }\n")
+    r = subprocess.run(["avr-gcc", "-mmcu=atmega2560", "-std=c99", "-Os", "-I", str(tmp_path), str(tmp_path / "t.c"),
+                        "-o", str(tmp_path / "t.elf")], capture_output=True, text=True)
+    assert r.returncode != 0 and "#error" in r.stderr and "reaches only the first 65536 bytes" in r.stderr
+    # the same header builds for the host: the check is AVR's alone
+    r = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-I", str(tmp_path),
+                        str(tmp_path / "t.c"), "-o", str(tmp_path / "t")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
