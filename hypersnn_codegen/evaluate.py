@@ -76,7 +76,7 @@ def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray, n_classes: int) -> 
     return m
 
 
-def evaluate_classifier(path: str, ck: dict, model, policy, backend: str, data: str | None = None) -> dict:
+def evaluate_classifier(path: str, ck: dict, policy, backend: str, data: str | None = None) -> dict:
     ds = classifier_data(ck, data, str(path))
     t0 = time.perf_counter()
     predicted = np.asarray(policy(ds.x_test))
@@ -152,23 +152,19 @@ def evaluate_model(path: str, episodes: int = 100, seed: int = 0, max_steps: int
         raise HypersnnError(f"--episodes {episodes}: expected >= 1")
     ck = read(path)
     model = build_model(ck)
-    if is_classifier(ck["task"]):
-        if backend == "c":
-            from .verify import CompiledModel
-
-            policy = CompiledModel(model, default_name(path)).act_batch
-        else:
-            policy = model.act_batch
-        return evaluate_classifier(path, ck, model, policy, backend, data)
-    cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
-    if cap < 1:
-        raise HypersnnError(f"--max-steps {cap}: expected >= 1")
+    classifier = is_classifier(ck["task"])
+    if not classifier:
+        cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
+        if cap < 1:
+            raise HypersnnError(f"--max-steps {cap}: expected >= 1")
     if backend == "c":
         from .verify import CompiledModel
 
         policy = CompiledModel(model, default_name(path)).act_batch
     else:
         policy = model.act_batch
+    if classifier:
+        return evaluate_classifier(path, ck, policy, backend, data)
     t0 = time.perf_counter()
     rewards, steps = run_episodes(policy, ck["task"], episodes, seed, cap)
     wall = time.perf_counter() - t0

@@ -38,7 +38,7 @@ import torch
 from torch import nn
 
 from . import __version__
-from .checkpoint import FORMAT, FORMAT_VERSION, build_model
+from .checkpoint import CONFIGS, FORMAT, FORMAT_VERSION, build_model
 from .convert import (convert_hidden, convert_readout, hdc_labels, hdc_mask, input_scale, layer_input,
                       neuron_thresholds, prune_positions, refine_labels, single_positions)
 from .errors import HypersnnError
@@ -411,6 +411,16 @@ def stage_runner(net: nn.Module, rounds: dict, bar, fit_data, validate, solved: 
     return run_stage
 
 
+def check_config(config: str, T: int) -> None:
+    """--config and --T, as every trainer accepts them."""
+    if config not in CONFIGS:
+        raise HypersnnError(f"--config {config!r}: expected one of {', '.join(CONFIGS)}")
+    if not 1 <= T <= 64:
+        raise HypersnnError(f"--T {T}: expected 1..64")
+    if config == "mlp-fp32" and T != 1:
+        raise HypersnnError(f"--T {T}: the mlp-fp32 baseline has no time steps (use T 1)")
+
+
 def config_bits(config: str) -> int:
     """Bit width of input and weights of a configuration ("x-bit input + x-bit SNN")."""
     return 32 if config in ("snn32", "snn32-hdc", "mlp-fp32") else 8
@@ -504,17 +514,12 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
     teacher_path: reuse the teacher saved there by an earlier run with the same task, seed
     and budget, or save this run's teacher there (configs of one task can share it).
     """
-    from .checkpoint import CONFIGS, save
+    from .checkpoint import save
 
     task = get_task(env_id)
     if budget.max_steps is not None:
         task = dataclasses.replace(task, eval_max_steps=min(task.eval_max_steps, budget.max_steps))
-    if config not in CONFIGS:
-        raise HypersnnError(f"--config {config!r}: expected one of {', '.join(CONFIGS)}")
-    if not 1 <= T <= 64:
-        raise HypersnnError(f"--T {T}: expected 1..64")
-    if config == "mlp-fp32" and T != 1:
-        raise HypersnnError(f"--T {T}: the mlp-fp32 baseline has no time steps (use T 1)")
+    check_config(config, T)
     timesteps = task.timesteps if timesteps is None else timesteps
     if timesteps < 1:
         raise HypersnnError(f"--timesteps {timesteps}: expected a positive number")

@@ -26,14 +26,14 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .checkpoint import CONFIGS, build_model, save
+from .checkpoint import build_model, save
 from .convert import input_scale
 from .datasets import Dataset, load
 from .errors import HypersnnError
 from .evaluate import CLASSIFIER_PREFIX, accuracy
 from .tasks import Task
 from .train import (PolicyNet, QuantSpec, _checkpoint_dict, _cross_entropy, _integer_model, _log, _progress,
-                    _torch_policy, _versions, config_bits, stage_runner, train_hdc)
+                    _torch_policy, _versions, check_config, config_bits, stage_runner, train_hdc)
 
 DEFAULT_HIDDEN = (128,)
 # Pruning may cost at most this many points of validation accuracy: a classifier's
@@ -108,12 +108,7 @@ def train_classifier(data: str | Dataset, out: str, config: str = "snn8-hdc", T:
                      log=_log, command: str = "", budget: ClassifierBudget = FULL) -> dict:
     """Train a classifier on `data` (a datasets.load spec, or a loaded Dataset) in
     `config` and write the checkpoint to `out`; returns the checkpoint."""
-    if config not in CONFIGS:
-        raise HypersnnError(f"--config {config!r}: expected one of {', '.join(CONFIGS)}")
-    if not 1 <= T <= 64:
-        raise HypersnnError(f"--T {T}: expected 1..64")
-    if config == "mlp-fp32" and T != 1:
-        raise HypersnnError(f"--T {T}: the mlp-fp32 baseline has no time steps (use T 1)")
+    check_config(config, T)
     if not hidden or any(int(w) < 1 for w in hidden):
         raise HypersnnError(f"--hidden {hidden!r}: every width must be >= 1")
     ds = load(data) if isinstance(data, str) else data
