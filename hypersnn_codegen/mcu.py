@@ -98,7 +98,8 @@ class Firmware:
             f"#define HSNN_N_INPUTS {bits.shape[0]}u\n"
             f"static const uint32_t hsnn_inputs[{bits.shape[0]}][{bits.shape[1]}] HSNN_FLASH = {{\n{rows}\n}};\n")
 
-    def build(self, mode: str, obs: np.ndarray, call: str | None = None, where: Path | None = None) -> Path:
+    def build(self, mode: str, obs: np.ndarray, call: str | None = None, where: Path | None = None,
+              defines: list[str] | tuple = ()) -> Path:
         """The firmware for `mode` with `obs` compiled in, built in `where` (a directory of
         its own, so that several builds can run at once; never the model's directory, where
         the harness's #include "hsnn_inputs.h" would look first)."""
@@ -106,7 +107,7 @@ class Firmware:
         where.mkdir(exist_ok=True)
         self._inputs(obs, where)
         elf = where / f"{mode.lower()}.elf"
-        defs = [f"-DHSNN_MODE_{mode}"]
+        defs = [f"-DHSNN_MODE_{mode}", *(f"-D{d}" for d in defines)]
         if mode == "CHECK" and self.digest:
             defs.append("-DHSNN_DIGEST")
         if call:
@@ -197,7 +198,7 @@ class Firmware:
         log, counted between the two marker calls) or CPU cycles (AVR, Timer1), and the
         stack it used."""
         call = {"act": "hsnn_measure_act(o)", "act_q": "hsnn_measure_act_q(xq)", "none": "0"}[entry]
-        elf = self.build("MEASURE", obs[:1], call)
+        elf = self.build("MEASURE", obs[:1], call, defines=["HSNN_MEASURE_Q"] if entry == "act_q" else [])
         if self.target == "avr":
             r, stack, cycles = self.run(elf)[0]
             base = 0

@@ -52,6 +52,20 @@
 #endif
 
 /*
+ * Where float multiplication is a library call (ARM soft-float: Cortex-M0+, M3), the
+ * integer part below stays out of line. Inlined into the caller's loop, its constants are
+ * hoisted into callee-saved registers that must survive the __aeabi_fmul call, which
+ * spills the loop's pointers: on a Cortex-M0+ that took CartPole's float entry from 64 to
+ * 88 bytes of stack for a few instructions saved. Everywhere else it is `static inline`.
+ * (GCC rejects `inline` with `noinline`, hence plain `static`, marked unused.)
+ */
+#if defined(__SOFTFP__) && (defined(__GNUC__) || defined(__clang__))
+#define HSNN_SOFT_FLOAT_HELPER static __attribute__((noinline, unused))
+#else
+#define HSNN_SOFT_FLOAT_HELPER static inline
+#endif
+
+/*
  * The single float step of a HyperSNN model (Algorithm 1, step 1), bit-exact with the
  * Python reference `hypersnn_codegen.layers.quantize_input`:
  *   t = x * scale           one IEEE-754 single-precision multiplication
@@ -59,21 +73,18 @@
  *   t <= -qmax    -> -qmax  (also -inf)
  *   t is NaN      -> 0
  *   otherwise     -> floor(t)
- * The multiplication is the only float operation. The rest works on the bits of t with
- * integer instructions: no out-of-range float is ever converted to an integer (undefined
- * behaviour in C), a NaN test that -ffast-math cannot fold away, and no soft-float
- * comparisons or conversions on cores without an FPU. For |t| < qmax <= 2^31, floor(t)
- * is the significand shifted by the exponent, one less for a negative t with a fraction.
- * Requires single-precision float multiplication (FLT_EVAL_METHOD 0, as on x86-64 SSE,
- * ARM and AVR); qmax_f is (float)qmax.
+ * The multiplication is the only float operation. The rest (hsnn_quantize_bits) works on
+ * the bits of t with integer instructions: no out-of-range float is ever converted to an
+ * integer (undefined behaviour in C), a NaN test that -ffast-math cannot fold away, and no
+ * soft-float comparisons or conversions on cores without an FPU. For |t| < qmax <= 2^31,
+ * floor(t) is the significand shifted by the exponent, one less for a negative t with a
+ * fraction. Requires single-precision float multiplication (FLT_EVAL_METHOD 0, as on
+ * x86-64 SSE, ARM and AVR); qmax_f is (float)qmax.
  */
-static inline int32_t hsnn_quantize_input(float x, float scale, float qmax_f, int32_t qmax)
+HSNN_SOFT_FLOAT_HELPER int32_t hsnn_quantize_bits(uint32_t u, uint32_t limit, int32_t qmax)
 {
-    float t = x * scale;
-    uint32_t u, a, limit, mant;
+    uint32_t a, mant;
     int32_t e, v;
-    HSNN_MEMCPY(&u, &t, sizeof u);
-    HSNN_MEMCPY(&limit, &qmax_f, sizeof limit);
     a = u & UINT32_C(0x7FFFFFFF); /* |t|: ordered like the magnitudes it encodes */
     if (a > UINT32_C(0x7F800000)) {
         return 0; /* NaN */
@@ -95,6 +106,15 @@ static inline int32_t hsnn_quantize_input(float x, float scale, float qmax_f, in
         return ((mant & ((UINT32_C(1) << (23 - e)) - 1u)) != 0u) ? -v - 1 : -v;
     }
     return v;
+}
+
+static inline int32_t hsnn_quantize_input(float x, float scale, float qmax_f, int32_t qmax)
+{
+    float t = x * scale;
+    uint32_t u, limit;
+    HSNN_MEMCPY(&u, &t, sizeof u);
+    HSNN_MEMCPY(&limit, &qmax_f, sizeof limit);
+    return hsnn_quantize_bits(u, limit, qmax);
 }
 
 /* Population count without compiler builtins or lookup tables (portable to 8-bit AVR,
