@@ -20,6 +20,7 @@ LunarLander takes hours, and this lets it resume.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -34,16 +35,36 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from shipped import HEADLINE_STEMS, TASK_DIRS, models_of  # noqa: E402
+from shipped import HEADLINE_STEMS, SHIPPED_DIRS, models_of  # noqa: E402
 
 TARGETS = ["cortex-m0plus", "cortex-m3", "cortex-m4f", "avr"]
 RESULTS = ROOT / "benchmarks" / "results" / "mcu"
 PARTS = RESULTS / "parts"  # --per-model: one JSON per model, so a long AVR run can resume
 
 
+@functools.cache
+def avr_problem(model: str) -> str | None:
+    """Why the model's header cannot be built for AVR (the check `mcu --target avr` makes
+    before building), or None."""
+    from hypersnn_codegen.checkpoint import build_model, read
+    from hypersnn_codegen.codegen import avr_table_problem, default_name, render
+
+    name = default_name(model)
+    return avr_table_problem(render(build_model(read(str(ROOT / model))), name)[f"{name}.h"])
+
+
+def models_for(task: str, target: str) -> list[str]:
+    """The task's shipped models that can be built for the target."""
+    return [m for m in models_of(task) if target != "avr" or avr_problem(m) is None]
+
+
+def excluded(task: str, target: str) -> list[tuple[str, str]]:
+    return [(m, avr_problem(m)) for m in models_of(task) if target == "avr" and avr_problem(m) is not None]
+
+
 def mcu_args(task: str, target: str) -> list[str]:
-    return ["mcu", *models_of(task), "--target", target, "--json",
-            str((RESULTS / f"{TASK_DIRS[task]}-{target}.json").relative_to(ROOT))]
+    return ["mcu", *models_for(task, target), "--target", target, "--json",
+            str((RESULTS / f"{SHIPPED_DIRS[task]}-{target}.json").relative_to(ROOT))]
 
 
 def run(args: list[str]) -> float:
@@ -58,7 +79,7 @@ def run(args: list[str]) -> float:
 
 
 def part_path(task: str, target: str, model: str) -> Path:
-    return PARTS / f"{TASK_DIRS[task]}-{target}-{Path(model).stem}.json"
+    return PARTS / f"{SHIPPED_DIRS[task]}-{target}-{Path(model).stem}.json"
 
 
 def part_args(task: str, target: str, model: str) -> list[str]:
@@ -68,25 +89,25 @@ def part_args(task: str, target: str, model: str) -> list[str]:
 def load(task: str, target: str) -> list[dict] | None:
     """The task's results on the target: the one command's JSON, or else the per-model
     parts stored so far (--per-model), in models_of order."""
-    path = RESULTS / f"{TASK_DIRS[task]}-{target}.json"
+    path = RESULTS / f"{SHIPPED_DIRS[task]}-{target}.json"
     if path.exists():
         return json.loads(path.read_text())["results"]
-    parts = [part_path(task, target, m) for m in models_of(task)]
+    parts = [part_path(task, target, m) for m in models_for(task, target)]
     got = [r for p in parts if p.exists() for r in json.loads(p.read_text())["results"]]
     return got or None
 
 
 def missing_models(task: str, target: str) -> list[str]:
-    if (RESULTS / f"{TASK_DIRS[task]}-{target}.json").exists():
+    if (RESULTS / f"{SHIPPED_DIRS[task]}-{target}.json").exists():
         return []
-    return [m for m in models_of(task) if not part_path(task, target, m).exists()]
+    return [m for m in models_for(task, target) if not part_path(task, target, m).exists()]
 
 
 def commands_of(task: str, target: str) -> list[list[str]]:
     """The commands whose JSON the table of (task, target) shows."""
-    if (RESULTS / f"{TASK_DIRS[task]}-{target}.json").exists():
+    if (RESULTS / f"{SHIPPED_DIRS[task]}-{target}.json").exists():
         return [mcu_args(task, target)]
-    return [part_args(task, target, m) for m in models_of(task) if part_path(task, target, m).exists()]
+    return [part_args(task, target, m) for m in models_for(task, target) if part_path(task, target, m).exists()]
 
 
 def rows_of(task: str, results_by_target: dict[str, list[dict]]) -> list[str]:
@@ -102,7 +123,7 @@ def rows_of(task: str, results_by_target: dict[str, list[dict]]) -> list[str]:
             ratio = f"{r['instructions_per_inference'] / base['instructions_per_inference']:.3f}" if base else "-"
             unit = " cycles" if r["unit"] == "cycles" else ""
             name = Path(model).stem
-            bold = "**" if name in HEADLINE_STEMS[task] else ""
+            bold = "**" if name in HEADLINE_STEMS.get(task, ()) else ""
             out.append(f"| {bold}{name}{bold} | {r['target']} | {sum(r['inputs'].values()):,} | {r['mismatches']} | "
                        f"{r['flash_bytes']:,} ({r['library_flash_bytes']:,}) | {r['ram_bytes']} | {r['stack_bytes']} | "
                        f"{r['instructions_per_inference']:,}{unit} | "
@@ -170,13 +191,20 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
                 total_mismatches += r["mismatches"]
                 runs += 1
         wall = sum(r["wall_time_s"] for rs in by_target.values() for r in rs)
-        sections += [f"## {task}", "", "```", *cmds, "```", "", *rows, "",
+        cannot = [f"- Not built for {t}: `{m}`, because {why} (the header stops such a build with an `#error`, "
+                  "and `mcu` refuses it)." for t in targets for m, why in excluded(task, t)]
+        sections += [f"## {task}", "", "```", *cmds, "```", "", *rows, "", *cannot, *([""] if cannot else []),
                      f"({wall:.0f} s of checks and measurements in all.)", ""]
         print(f"\n{task}\n" + "\n".join(rows))
     machine = f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores"
     summary = (f"{runs} model x target runs, {total_inputs:,} inputs compared with the reference, "
                f"{total_mismatches} mismatches.")
-    missing = [f"{task} on {t}" if len(ms) == len(models_of(task)) else
+    cannot = [f"{Path(m).parent.name}/{Path(m).stem} on {t}" for task in tasks for t in targets
+              for m, _ in excluded(task, t)]
+    if cannot:
+        summary += (f" Every shipped model on every target, except {', '.join(cannot)}, which cannot be built "
+                    "there (see its section).")
+    missing = [f"{task} on {t}" if len(ms) == len(models_for(task, t)) else
                f"{task} {', '.join(Path(m).stem for m in ms)} on {t}"
                for task in tasks for t in targets for ms in [missing_models(task, t)] if ms]
     if missing:
@@ -192,7 +220,7 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--tasks", default=",".join(TASK_DIRS))
+    ap.add_argument("--tasks", default=",".join(SHIPPED_DIRS))
     ap.add_argument("--targets", default=",".join(TARGETS))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--docs-only", action="store_true", help="only rebuild the table and docs from the stored JSON")
@@ -217,7 +245,7 @@ def main() -> None:
         with ThreadPoolExecutor(a.jobs) as pool:
             for job, wall in zip(jobs, pool.map(lambda j: run(mcu_args(*j)), jobs)):
                 walls[job] = wall
-    write_docs(list(TASK_DIRS), TARGETS, walls)
+    write_docs(list(SHIPPED_DIRS), TARGETS, walls)
 
 
 if __name__ == "__main__":

@@ -233,11 +233,10 @@ AVR_MAX_OBJECT = 32767  # avr-gcc: size_t is 16 bits and one object may not exce
 AVR_MAX_TABLES = 65535  # pgm_read_* (16-bit addresses) reach only the first 64 KB of flash
 
 
-def _avr_object_check(header: str, name: str) -> str:
-    """A header whose largest table exceeds avr-gcc's object size limit, or whose tables
-    together exceed what pgm_read_* can address, gets an #error for AVR saying so (in place
-    of avr-gcc's "size of array is too large", or of silently wrong reads beyond 64 KB).
-    The sizes are read from the table declarations themselves; other headers are unchanged."""
+def avr_table_problem(header: str) -> str | None:
+    """Why the header's tables cannot be built for AVR, or None: its largest table exceeds
+    avr-gcc's object size limit, or the tables together exceed what pgm_read_* can address.
+    The sizes are read from the table declarations themselves."""
     sizes = []
     for ctype, table, dims in _TABLE.findall(header):
         n = _CTYPE_BYTES[ctype]
@@ -245,15 +244,23 @@ def _avr_object_check(header: str, name: str) -> str:
             n *= int(d)
         sizes.append((n, table))
     if not sizes:
-        return header
+        return None
     n, table = max(sizes)
     total = sum(size for size, _ in sizes)
     if n > AVR_MAX_OBJECT:
-        problem = (f"table {table} is {n} bytes; avr-gcc allows at most {AVR_MAX_OBJECT} bytes per object")
-    elif total > AVR_MAX_TABLES:
-        problem = (f"the tables take {total} bytes; pgm_read_* on AVR reaches only the first "
-                   f"{AVR_MAX_TABLES + 1} bytes of flash")
-    else:
+        return f"table {table} is {n} bytes; avr-gcc allows at most {AVR_MAX_OBJECT} bytes per object"
+    if total > AVR_MAX_TABLES:
+        return (f"the tables take {total} bytes; pgm_read_* on AVR reaches only the first "
+                f"{AVR_MAX_TABLES + 1} bytes of flash")
+    return None
+
+
+def _avr_object_check(header: str, name: str) -> str:
+    """A header avr_table_problem rejects gets an #error for AVR saying so (in place of
+    avr-gcc's "size of array is too large", or of silently wrong reads beyond 64 KB); other
+    headers are unchanged."""
+    problem = avr_table_problem(header)
+    if problem is None:
         return header
     check = ("#if defined(__AVR__)\n"
              f"#error \"{name}.h: {problem} (export a narrower network for AVR)\"\n#endif\n")

@@ -71,7 +71,7 @@ class Firmware:
     """One model exported into a build directory, built for one target in several modes."""
 
     def __init__(self, model, name: str, target: str, opt: str = "-Os", workdir: str | None = None):
-        from .codegen import _environment, render, write_files
+        from .codegen import _environment, avr_table_problem, render, write_files
         from .resources import runtime_dir
 
         if target not in TARGETS:
@@ -81,7 +81,12 @@ class Firmware:
         self.digest = bool(self.spec.get("digest"))
         self._tmp = tempfile.TemporaryDirectory(prefix="hsnn-mcu-") if workdir is None else None
         self.dir = Path(workdir or self._tmp.name)
-        write_files(render(model, name), self.dir)
+        files = render(model, name)
+        if target == "avr":
+            problem = avr_table_problem(files[f"{name}.h"])
+            if problem is not None:
+                raise HypersnnError(f"{name}.h cannot be built for AVR: {problem}")
+        write_files(files, self.dir)
         fields = model.trace_fields()
         harness = _environment().get_template("mcu_harness.c.j2").render(
             name=name, NAME=name.upper(), trace_fields=fields, integer=model.kind == "integer",

@@ -180,3 +180,14 @@ def test_avr_build_stops_with_a_named_error_beyond_64_kb_of_tables(tmp_path):
     r = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-I", str(tmp_path),
                         str(tmp_path / "t.c"), "-o", str(tmp_path / "t")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_mcu_refuses_a_model_too_big_for_avr_in_one_line(tmp_path):
+    """The digits FP32 baseline's 128x64 float table is one byte over avr-gcc's object limit:
+    `mcu --target avr` says so before building anything, and writes no JSON."""
+    out = tmp_path / "mcu.json"
+    r = run_cli("mcu", ROOT / "examples/digits/mlp-fp32.pt", "--target", "avr", "--json", out)
+    assert r.returncode != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot be built for AVR" in lines[0] and "32767 bytes per object" in lines[0], r.stderr
+    assert not out.exists()
