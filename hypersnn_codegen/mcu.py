@@ -120,12 +120,13 @@ class Firmware:
         common = ["-std=c99", self.opt, *WARNINGS, *self.spec["cflags"], "-ffunction-sections", "-fdata-sections",
                   *defs, "-I", str(where), "-I", str(self.dir)]
         if self.target == "avr":
-            cmd = [_tool("avr-gcc"), *common, str(self.dir / "harness.c"), "-Wl,--gc-sections", "-o", str(elf)]
+            cmd = [_tool("avr-gcc"), *common, str(self.dir / "harness.c"), "-Wl,--gc-sections",
+                   f"-Wl,-Map={elf.with_suffix('.map')}", "-o", str(elf)]
             _run(cmd, f"avr-gcc ({mode.lower()})")
         else:
             cmd = [_tool(CC), *common, "-ffreestanding", "-nostdlib", "-nostartfiles", "-T", self.spec["ld"],
                    "-L", str(self.runtime), str(self.runtime / "startup.c"), str(self.dir / "harness.c"), "-lgcc",
-                   "-Wl,--gc-sections", "-o", str(elf)]
+                   "-Wl,--gc-sections", f"-Wl,-Map={elf.with_suffix('.map')}", "-o", str(elf)]
             _run(cmd, f"{CC} ({self.target}, {mode.lower()})")
         return elf
 
@@ -240,27 +241,47 @@ class Firmware:
             flash = sum(sec.get(k, 0) for k in (".text", ".isr_vector", ".data", ".ARM.exidx"))
             return flash, sec.get(".data", 0) + sec.get(".bss", 0)
 
-        def library(elf):  # the compiler runtime's functions, by their reserved names
-            out = _run([_tool(prefix + "nm"), "-S", str(elf)], prefix + "nm").stdout
-            spans = []
-            for parts in (l.split() for l in out.splitlines()):
-                if len(parts) == 4 and parts[2] in "Tt" and parts[3].startswith("__"):
-                    start = int(parts[0], 16)
-                    spans.append((start, start + int(parts[1], 16)))
-            # the bytes they cover: aliases and entry points inside another routine
-            # (libgcc's __aeabi_fsub lies within __aeabi_fadd's code) count once
-            total, end = 0, -1
-            for a, b in sorted(spans):
-                if b > end:
-                    total += b - max(a, end)
-                    end = b
-            return total
+        def library(elf):  # the compiler runtime's code: input sections from its archives
+            return library_bytes(elf.with_suffix(".map").read_text())
 
         with_model = self.build("SIZE", obs[:1])
         (f1, r1), lib1 = size(with_model), library(with_model)
         without = self.build("BASE", obs[:1])
         (f0, r0), lib0 = size(without), library(without)
         return {"flash_bytes": f1 - f0, "ram_bytes": r1 - r0, "library_flash_bytes": lib1 - lib0}
+
+
+_MAP_SECTION = re.compile(r"^ (\.\S+)\s+0x([0-9a-f]+)\s+0x([0-9a-f]+)\s+(\S.*)$")
+_MAP_NAME_ONLY = re.compile(r"^ (\.\S+)$")
+_MAP_CONTINUED = re.compile(r"^\s+0x([0-9a-f]+)\s+0x([0-9a-f]+)\s+(\S.*)$")
+_ARCHIVE_MEMBER = re.compile(r"\.a\([^)]*\)$")
+
+
+def library_bytes(map_text: str) -> int:
+    """The flash bytes (code, constants, initialised data) a link took from archives -- the
+    compiler's runtime libraries (libgcc, avr-libc's libm and libc; the firmware links no
+    other archive) -- from the GNU ld map file. Symbols undercount these routines: some
+    assembly routines carry no size (avr-libc's), some are weak (ARMv7-M's __aeabi_fmul),
+    some share code (libgcc's float subtraction lies inside its addition); the map file
+    lists each input section once, with its size."""
+    body = map_text.split("Linker script and memory map", 1)[-1]
+    total, pending = 0, None
+    for line in body.splitlines():
+        m = _MAP_SECTION.match(line)
+        if m:
+            name, size, source = m.group(1), int(m.group(3), 16), m.group(4)
+        elif _MAP_NAME_ONLY.match(line):  # a long section name: its address and size follow
+            pending = line.strip()
+            continue
+        elif pending and (c := _MAP_CONTINUED.match(line)):
+            name, size, source = pending, int(c.group(2), 16), c.group(3)
+        else:
+            pending = None
+            continue
+        pending = None
+        if _ARCHIVE_MEMBER.search(source.strip()) and name.startswith((".text", ".rodata", ".progmem", ".data")):
+            total += size
+    return total
 
 
 def field_digests(trace: dict[str, np.ndarray], fields) -> np.ndarray:

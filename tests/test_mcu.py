@@ -75,6 +75,29 @@ def test_instruction_count_of_nothing_is_zero():
     assert fw.instructions(o, "act_q")["instructions"] < fw.instructions(o, "act")["instructions"]
 
 
+@pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m3", "cortex-m4f", "avr"])
+def test_library_flash_counts_the_soft_float_multiplication(target):
+    """The float entry's one multiplication pulls in the soft-float routine wherever there
+    is no FPU, and it is counted whatever its symbol looks like (weak on ARMv7-M, sizeless
+    helpers on AVR); with an FPU, no library code."""
+    import subprocess
+
+    import hypersnn_codegen
+
+    if target == "avr" and shutil.which("avr-gcc") is None:
+        pytest.fail("avr-gcc is required (bash scripts/setup-env.sh installs it)")
+    fw = Firmware(hypersnn_codegen.load(MODELS[0]), "pole", target)
+    sizes = fw.sizes(np.array([[0.01, -0.02, 0.03, 0.1]], dtype=np.float32))
+    if target == "cortex-m4f":
+        assert sizes["library_flash_bytes"] == 0
+        return
+    nm = "avr-nm" if target == "avr" else "arm-none-eabi-nm"
+    out = subprocess.run([nm, "-S", str(fw.dir / "single" / "size.elf")], capture_output=True, text=True).stdout
+    fmul = max(int(p[1], 16) for p in (line.split() for line in out.splitlines())
+               if len(p) == 4 and p[3] in ("__aeabi_fmul", "__mulsf3", "__mulsf3x"))
+    assert 0 < fmul <= sizes["library_flash_bytes"] < sizes["flash_bytes"]
+
+
 @pytest.mark.parametrize("opt", ["-Os", "-O2"])
 def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
     """avr-gcc (8-bit, 16-bit int): warning-free under -Werror, and no table copied to RAM
