@@ -52,17 +52,19 @@
 #endif
 
 /*
- * Where float multiplication is a library call (ARM soft-float: Cortex-M0+, M3), the
- * integer part below stays out of line. Inlined into the caller's loop, its constants are
- * hoisted into callee-saved registers that must survive the __aeabi_fmul call, which
- * spills the loop's pointers: on a Cortex-M0+ that took CartPole's float entry from 64 to
- * 88 bytes of stack for a few instructions saved. Everywhere else it is `static inline`.
- * (GCC rejects `inline` with `noinline`, hence plain `static`, marked unused.)
+ * On Thumb-1 cores (ARMv6-M: Cortex-M0/M0+; ARMv8-M Baseline), the integer part below
+ * stays out of line. There most instructions reach only r0-r7, and float multiplication
+ * is a library call: inlined into the caller's loop, the part's constants are hoisted into
+ * callee-saved registers that must survive the __aeabi_fmul call, and the loop's pointers
+ * spill to the stack. On a Cortex-M0+ that took CartPole's float entry from 64 to 88 bytes
+ * of stack for a few instructions saved. Elsewhere (Thumb-2, x86, AVR) inlining costs no
+ * stack, and it is `static inline`. (GCC rejects `inline` with `noinline`, hence plain
+ * `static`, marked unused.)
  */
-#if defined(__SOFTFP__) && (defined(__GNUC__) || defined(__clang__))
-#define HSNN_SOFT_FLOAT_HELPER static __attribute__((noinline, unused))
+#if defined(__ARM_ARCH_ISA_THUMB) && __ARM_ARCH_ISA_THUMB == 1 && (defined(__GNUC__) || defined(__clang__))
+#define HSNN_THUMB1_OUT_OF_LINE static __attribute__((noinline, unused))
 #else
-#define HSNN_SOFT_FLOAT_HELPER static inline
+#define HSNN_THUMB1_OUT_OF_LINE static inline
 #endif
 
 /*
@@ -81,7 +83,7 @@
  * fraction. Requires single-precision float multiplication (FLT_EVAL_METHOD 0, as on
  * x86-64 SSE, ARM and AVR); qmax_f is (float)qmax.
  */
-HSNN_SOFT_FLOAT_HELPER int32_t hsnn_quantize_bits(uint32_t u, uint32_t limit, int32_t qmax)
+HSNN_THUMB1_OUT_OF_LINE int32_t hsnn_quantize_bits(uint32_t u, uint32_t limit, int32_t qmax)
 {
     uint32_t a, mant;
     int32_t e, v;
