@@ -6,7 +6,8 @@ table of the optimisations in benchmarks/README.md.
 Checks each commit out into a temporary worktree and runs that commit's own code
 (`Firmware.instructions`, what `hypersnn-codegen mcu` measures: one call at -Os on the
 first observation of evaluate's seed-0 episode) on this checkout's shipped models, so
-every column sees the same models. Prints a Markdown table of act / act_q (AVR: cycles).
+every column sees the same models. Prints a Markdown table of act / act_q (AVR: cycles),
+then one of the stack the two entries used (bytes, library routines' frames included).
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ for path in sys.argv[1].split(","):
     for t in sys.argv[2].split(","):
         fw = Firmware(m, "m", t)
         key = "cycles" if t == "avr" else "instructions"
-        out[path + "|" + t] = [fw.instructions(obs, "act")[key], fw.instructions(obs, "act_q")[key]]
+        a, q = fw.instructions(obs, "act"), fw.instructions(obs, "act_q")
+        out[path + "|" + t] = [a[key], q[key], a["stack_bytes"], q["stack_bytes"]]
 print(json.dumps(out))
 """
 
@@ -60,12 +62,15 @@ def main() -> None:
     if not commits:
         sys.exit(__doc__)
     results = {c: measure(c) for c in commits}
-    print("| model | target | " + " | ".join(commits) + " |")
-    print("|---|---|" + "---|" * len(commits))
-    for m in MODELS:
-        for t in TARGETS:
-            k = f"{m}|{t}"
-            print(f"| {m} | {t} | " + " | ".join("{} / {}".format(*results[c][k]) for c in commits) + " |")
+    for title, part in (("instructions (AVR: cycles), act / act_q", slice(0, 2)),
+                        ("stack bytes, act / act_q", slice(2, 4))):
+        print(f"\n{title}\n")
+        print("| model | target | " + " | ".join(commits) + " |")
+        print("|---|---|" + "---|" * len(commits))
+        for m in MODELS:
+            for t in TARGETS:
+                k = f"{m}|{t}"
+                print(f"| {m} | {t} | " + " | ".join("{} / {}".format(*results[c][k][part]) for c in commits) + " |")
 
 
 if __name__ == "__main__":
