@@ -389,7 +389,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="comma-separated: cortex-m0plus, cortex-m3, cortex-m4f, avr (ATmega2560 under simavr; "
                          "reports CPU cycles) (default cortex-m0plus,cortex-m4f)")
     mc.add_argument("--inputs", default="trace,random,edge",
-                    help="comma-separated: trace (a recorded 500-step episode), random, edge (default: all)")
+                    help="comma-separated: trace (500 recorded closed-loop steps: seed 0's episode, then "
+                         "seed 1's, ...; a classifier: its test set), random, edge (default: all)")
     mc.add_argument("--random", type=_positive, default=10_000, help="random inputs (default 10000)")
     mc.add_argument("--seed", type=_positive, default=0)
     mc.add_argument("--opt", choices=("-Os", "-O2"), default="-Os", help="optimisation level (default -Os)")

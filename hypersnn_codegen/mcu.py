@@ -303,8 +303,9 @@ def field_digests(trace: dict[str, np.ndarray], fields) -> np.ndarray:
 
 def observations(model, kind: str, episodes_steps: int = 500, random_count: int = 10_000, seed: int = 0,
                  env_id: str | None = None, samples: np.ndarray | None = None) -> np.ndarray:
-    """The inputs of one check: "trace" the first `episodes_steps` observations of a
-    reference episode (a classifier: of `samples`, its test set), "random", or "edge"."""
+    """The inputs of one check: "trace" `episodes_steps` closed-loop observations of the
+    reference from consecutive episodes (a classifier: the first of `samples`, its test
+    set), "random", or "edge"."""
     from .rollout import run_episodes
     from .verify import edge_observations, random_observations
 
@@ -315,8 +316,14 @@ def observations(model, kind: str, episodes_steps: int = 500, random_count: int 
     if kind == "trace" and samples is not None:
         return np.ascontiguousarray(samples[:episodes_steps], dtype=np.float32)
     if kind == "trace":
+        # closed-loop observations: the seed's episode (evaluate's), continued with the
+        # episodes of seed + 1, seed + 2, ... until there are episodes_steps of them (a good
+        # Acrobot or MountainCar policy ends its episode within about 100 steps)
         seen: list[np.ndarray] = []
-        run_episodes(model.act_batch, env_id, 1, seed, episodes_steps, on_step=lambda o, a: seen.append(o))
+        k = 0
+        while sum(len(o) for o in seen) < episodes_steps:
+            run_episodes(model.act_batch, env_id, 1, seed + k, episodes_steps, on_step=lambda o, a: seen.append(o))
+            k += 1
         return np.concatenate(seen)[:episodes_steps]
     raise HypersnnError(f"--inputs {kind!r}: expected trace, random or edge")
 

@@ -214,3 +214,19 @@ def test_mcu_refuses_a_model_too_big_for_avr_in_one_line(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot be built for AVR" in lines[0] and "32767 bytes per object" in lines[0], r.stderr
     assert not out.exists()
+
+
+def test_trace_inputs_are_500_closed_loop_steps_across_episodes():
+    """An Acrobot episode of a good policy ends within about 100 steps: the trace goes on
+    with the episodes of the next seeds, and starts with the seed's own episode."""
+    import hypersnn_codegen
+    from hypersnn_codegen.mcu import observations
+    from hypersnn_codegen.rollout import run_episodes
+
+    m = hypersnn_codegen.load(ROOT / "examples/acrobot/snn8-hdc.pt")
+    trace = observations(m, "trace", env_id="Acrobot-v1", seed=0)
+    assert trace.shape == (500, m.n_inputs) and trace.dtype == np.float32
+    first: list[np.ndarray] = []
+    _, steps = run_episodes(m.act_batch, "Acrobot-v1", 1, 0, 500, on_step=lambda o, a: first.append(o))
+    assert steps < 500
+    assert np.array_equal(trace[:steps], np.concatenate(first))
