@@ -202,11 +202,12 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
     cannot = [f"{Path(m).parent.name}/{Path(m).stem} on {t}" for task in tasks for t in targets
               for m, _ in excluded(task, t)]
     if cannot:
-        summary += (f" Every shipped model on every target, except {', '.join(cannot)}, which cannot be built "
-                    "there (see its section).")
+        summary += f" Not buildable, so not run: {', '.join(cannot)} (see its section)."
     missing = [f"{task} on {t}" if len(ms) == len(models_for(task, t)) else
                f"{task} {', '.join(Path(m).stem for m in ms)} on {t}"
                for task in tasks for t in targets for ms in [missing_models(task, t)] if ms]
+    if not missing:
+        summary += " That is every shipped model on every target it can be built for."
     if missing:
         summary += (" **Not run yet** (no results stored): " + "; ".join(missing) + ". Run `bench_mcu.py --tasks "
                     "TASK --targets TARGET [--per-model]` for them.")
