@@ -208,7 +208,7 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
                for task in tasks for t in targets for ms in [missing_models(task, t)] if ms]
     if not missing:
         summary += " That is every shipped model on every target it can be built for."
-    if missing:
+    else:
         summary += (" **Not run yet** (no results stored): " + "; ".join(missing) + ". Run `bench_mcu.py --tasks "
                     "TASK --targets TARGET [--per-model]` for them.")
     print("\n" + summary)
