@@ -207,7 +207,8 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
                f"{task} {', '.join(Path(m).stem for m in ms)} on {t}"
                for task in tasks for t in targets for ms in [missing_models(task, t)] if ms]
     if not missing:
-        summary += " That is every shipped model on every target it can be built for."
+        summary += (" That is every shipped model on every target it can be built for." if cannot
+                    else " That is every shipped model on every target.")
     else:
         summary += (" **Not run yet** (no results stored): " + "; ".join(missing) + ". Run `bench_mcu.py --tasks "
                     "TASK --targets TARGET [--per-model]` for them.")

@@ -198,11 +198,12 @@ def cmd_mcu(a) -> int:
         if k not in ("trace", "random", "edge"):
             raise HypersnnError(f"--inputs {k!r}: expected trace, random or edge")
     results = []
-    print("| model | target | inputs | mismatches | flash B | RAM B | stack B | instructions (act) | (act_q) |")
-    print("|---|---|---|---|---|---|---|---|---|")
     for path in a.models:
         for t in targets:
             r = run_mcu(path, t, inputs, opt=a.opt, random_count=a.random, seed=a.seed)
+            if not results:  # the table's head once there is a row for it: a refusal prints only its error
+                print("| model | target | inputs | mismatches | flash B | RAM B | stack B | instructions (act) | (act_q) |")
+                print("|---|---|---|---|---|---|---|---|---|")
             results.append(r)
             print(f"| {path} | {t} | {sum(r['inputs'].values())} | {r['mismatches']} | {r['flash_bytes']} | "
                   f"{r['ram_bytes']} | {r['stack_bytes']} | {r['instructions_per_inference']} | "

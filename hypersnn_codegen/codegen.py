@@ -201,6 +201,23 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
     return input_view, views
 
 
+def _row_parts(weight, table: str) -> list[dict]:
+    """The weight matrix as tables of whole rows, each within avr-gcc's object limit, so that
+    a float layer of more than 32 KB (the digits baseline's 128x64) still builds for AVR. A matrix that fits is one table
+    under its own name (the header of every such model is what it was); a larger one is
+    split into equal runs of rows, table_p0, table_p1, ..., read in the same order, so the
+    arithmetic is unchanged."""
+    n_out, n_in = len(weight), len(weight[0])
+    fit = AVR_MAX_OBJECT // (_CTYPE_BYTES["float"] * n_in)
+    n_parts = -(-n_out // fit) if fit else 1  # a row alone over the limit: nothing to gain, AVR refuses it
+    per = -(-n_out // n_parts)
+    if n_parts == 1:
+        return [dict(table=table, start=0, stop=n_out, row="j", weight=c_rows(weight, fmt=c_float))]
+    return [dict(table=f"{table}_p{k}", start=a, stop=min(a + per, n_out), row="j" if a == 0 else f"j - {a}",
+                 weight=c_rows(weight[a:a + per], fmt=c_float))
+            for k, a in enumerate(range(0, n_out, per))]
+
+
 def _render_float(env: jinja2.Environment, model: FloatModel, name: str, source: str) -> dict[str, str]:
     views = []
     previous = "obs"
@@ -211,7 +228,7 @@ def _render_float(env: jinja2.Environment, model: FloatModel, name: str, source:
                                 "checkpoint's integer model instead)")
         views.append(dict(module=env.get_template(FloatLinear.template).module, prefix=f"{name}_l{i}",
                           index=i, n_in=layer.n_in, n_out=layer.n_out, activation=layer.activation,
-                          weight=c_rows(layer.weight, fmt=c_float),
+                          parts=_row_parts(layer.weight, f"{name}_l{i}_weight"),
                           bias=c_list([c_float(v) for v in layer.bias], per_line=8),
                           input=previous, output=f"y{i}"))
         previous = f"y{i}"
@@ -233,16 +250,21 @@ AVR_MAX_OBJECT = 32767  # avr-gcc: size_t is 16 bits and one object may not exce
 AVR_MAX_TABLES = 65535  # pgm_read_* (16-bit addresses) reach only the first 64 KB of flash
 
 
-def avr_table_problem(header: str) -> str | None:
-    """Why the header's tables cannot be built for AVR, or None: its largest table exceeds
-    avr-gcc's object size limit, or the tables together exceed what pgm_read_* can address.
-    The sizes are read from the table declarations themselves."""
+def table_sizes(header: str) -> list[tuple[int, str]]:
+    """(bytes, name) of every flash table the header declares, read from the declarations."""
     sizes = []
     for ctype, table, dims in _TABLE.findall(header):
         n = _CTYPE_BYTES[ctype]
         for d in re.findall(r"\d+", dims):
             n *= int(d)
         sizes.append((n, table))
+    return sizes
+
+
+def avr_table_problem(header: str) -> str | None:
+    """Why the header's tables cannot be built for AVR, or None: its largest table exceeds
+    avr-gcc's object size limit, or the tables together exceed what pgm_read_* can address."""
+    sizes = table_sizes(header)
     if not sizes:
         return None
     n, table = max(sizes)

@@ -42,6 +42,7 @@ TARGETS = {
     "avr": {"cflags": ["-mmcu=atmega2560"], "mcu": "atmega2560", "batch": 1000, "input_bytes": 32_000,
             "digest": True},
 }
+AVR_VECTORS_RESERVE = 1024  # the ATmega2560's vector table (228 B) and a margin, before .progmem
 ANSI = re.compile(r"\x1b\[[0-9;]*m")
 CC = "arm-none-eabi-gcc"
 QEMU = "qemu-system-arm"
@@ -71,7 +72,7 @@ class Firmware:
     """One model exported into a build directory, built for one target in several modes."""
 
     def __init__(self, model, name: str, target: str, opt: str = "-Os", workdir: str | None = None):
-        from .codegen import _environment, avr_table_problem, render, write_files
+        from .codegen import AVR_MAX_TABLES, _environment, avr_table_problem, render, table_sizes, write_files
         from .resources import runtime_dir
 
         if target not in TARGETS:
@@ -86,6 +87,14 @@ class Firmware:
             problem = avr_table_problem(files[f"{name}.h"])
             if problem is not None:
                 raise HypersnnError(f"{name}.h cannot be built for AVR: {problem}")
+        # The inputs compiled into the firmware sit in flash beside the model's tables, and
+        # pgm_read_* reaches only the first 64 KB: a large model leaves less room for them
+        # (AVR_VECTORS_RESERVE keeps clear of the vector table before .progmem).
+        self.input_bytes = self.spec["input_bytes"]
+        if target == "avr":
+            room = AVR_MAX_TABLES + 1 - AVR_VECTORS_RESERVE - sum(n for n, _ in table_sizes(files[f"{name}.h"]))
+            self.input_bytes = min(self.input_bytes, room)
+        self.tables = {table for _, table in table_sizes(files[f"{name}.h"])} | {"hsnn_inputs"}
         write_files(files, self.dir)
         fields = model.trace_fields()
         harness = _environment().get_template("mcu_harness.c.j2").render(
@@ -123,12 +132,27 @@ class Firmware:
             cmd = [_tool("avr-gcc"), *common, str(self.dir / "harness.c"), "-Wl,--gc-sections",
                    f"-Wl,-Map={elf.with_suffix('.map')}", "-o", str(elf)]
             _run(cmd, f"avr-gcc ({mode.lower()})")
+            self._check_avr_flash_reach(elf)
         else:
             cmd = [_tool(CC), *common, "-ffreestanding", "-nostdlib", "-nostartfiles", "-T", self.spec["ld"],
                    "-L", str(self.runtime), str(self.runtime / "startup.c"), str(self.dir / "harness.c"), "-lgcc",
                    "-Wl,--gc-sections", f"-Wl,-Map={elf.with_suffix('.map')}", "-o", str(elf)]
             _run(cmd, f"{CC} ({self.target}, {mode.lower()})")
         return elf
+
+    def _check_avr_flash_reach(self, elf: Path) -> None:
+        """Every table read through pgm_read_* (the model's and the inputs) must end in the
+        first 64 KB of flash, or the firmware would read other bytes without a word."""
+        from .codegen import AVR_MAX_TABLES
+
+        nm = _run([_tool("avr-nm"), "-S", str(elf)], "avr-nm").stdout
+        for line in nm.splitlines():
+            parts = line.split()
+            if len(parts) == 4 and parts[3] in self.tables:
+                end = int(parts[0], 16) + int(parts[1], 16)
+                if end > AVR_MAX_TABLES + 1:
+                    raise HypersnnError(f"{elf.name}: table {parts[3]} ends at flash byte {end}, beyond the "
+                                        f"{AVR_MAX_TABLES + 1} bytes pgm_read_* reaches on AVR")
 
     def run(self, elf: Path, extra: list[str] | None = None, timeout: float = 1200) -> list[list[int]]:
         """Run the firmware; its records (';'-terminated lists of 64-bit hex values)."""
@@ -155,7 +179,7 @@ class Firmware:
         Every trace value is compared, or, where the target sends digests (AVR), a
         64-bit digest of each trace field's values; the actions always as values. The
         batches run `jobs` emulators at once (default: one per core)."""
-        batch = max(1, min(self.spec["batch"], self.spec["input_bytes"] // (4 * max(self.model.n_inputs, 1))))
+        batch = max(1, min(self.spec["batch"], self.input_bytes // (4 * max(self.model.n_inputs, 1))))
         chunks = [obs[start:start + batch] for start in range(0, len(obs), batch)]
         jobs = max(1, min(jobs or os.cpu_count() or 1, len(chunks)))
         with ThreadPoolExecutor(jobs) as pool:

@@ -57,6 +57,23 @@ def test_random_float_models_c_equals_reference(seed, gcc):
     assert cmp.mismatches == 0, cmp.fields
 
 
+@pytest.mark.parametrize("n_out", [129, 300])
+def test_float_layer_over_32_kb_is_split_into_row_tables_and_stays_exact(n_out, gcc):
+    """A float layer over avr-gcc's 32,767-byte object limit becomes tables of whole rows
+    (uneven when the rows do not divide: 65 + 64 of 64 floats, or 3 x 100), each within
+    the limit, read in the reference's order: bit for bit on every intermediate."""
+    from hypersnn_codegen.codegen import AVR_MAX_OBJECT, table_sizes
+
+    rng = np.random.default_rng(n_out)
+    model = random_float_model(rng, n_in=64, widths=[n_out], n_classes=3)
+    sizes = dict((t, n) for n, t in table_sizes(render(model, "wide")["wide.h"]))
+    parts = sorted(t for t in sizes if t.startswith("wide_l0_weight_p"))
+    assert len(parts) == (2 if n_out == 129 else 3) and "wide_l0_weight" not in sizes
+    assert sum(sizes[t] for t in parts) == 4 * 64 * n_out and max(sizes.values()) <= AVR_MAX_OBJECT
+    cmp = _edge_and_random(model, f"wide{n_out}", rng)
+    assert cmp.mismatches == 0, cmp.fields
+
+
 def test_float_argmax_semantics():
     from hypersnn_codegen.layers import float_argmax
 

@@ -102,18 +102,18 @@ def test_library_flash_counts_the_soft_float_multiplication(target):
 def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
     """avr-gcc (8-bit, 16-bit int): warning-free under -Werror, and no table copied to RAM
     (HSNN_FLASH puts them in program memory, HSNN_RD_* reads them from there). A header
-    with a table beyond avr-gcc's 32,767-byte object limit (the digits FP32 baseline's
-    128x64 floats) stops with the #error that names it, not avr-gcc's own message."""
+    for a model that does not fit the ATmega328P's 32 KB of flash (the digits FP32
+    baseline's 38 KB) is built for the ATmega2560."""
     import subprocess
 
     import hypersnn_codegen
-    from hypersnn_codegen.codegen import render, write_files
+    from hypersnn_codegen.codegen import render, table_sizes, write_files
 
     if shutil.which("avr-gcc") is None:
         pytest.fail("avr-gcc is required (bash scripts/setup-env.sh installs it)")
     paths = sorted(ROOT.glob("examples/*/*.pt"))  # every shipped model
     assert len(paths) >= 20
-    too_big = []
+    big = []
     for k, path in enumerate(paths):
         name = f"m{k}"
         d = tmp_path / name
@@ -122,18 +122,17 @@ def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
                                f"int use(const float *o) {{ return {name}_act(o); }}\n"
                                f"int main(void) {{ static float o[{name.upper()}_N_INPUTS]; return use(o); }}\n")
         elf = d / "t.elf"
-        r = subprocess.run(["avr-gcc", "-mmcu=atmega328p", "-std=c99", opt, "-Wall", "-Wextra", "-Wpedantic",
-                            "-Werror", "-I", str(d), str(d / "t.c"), "-o", str(elf)], capture_output=True, text=True)
-        if "avr-gcc allows at most" in (d / f"{name}.h").read_text():
-            first = next(line for line in r.stderr.splitlines() if "error" in line)
-            assert r.returncode != 0 and "avr-gcc allows at most 32767 bytes per object" in first, r.stderr
-            too_big.append(f"{path.parent.name}/{path.name}")
-            continue
+        fits = sum(n for n, _ in table_sizes((d / f"{name}.h").read_text())) < 28_000
+        if not fits:
+            big.append(f"{path.parent.name}/{path.name}")
+        r = subprocess.run(["avr-gcc", f"-mmcu={'atmega328p' if fits else 'atmega2560'}", "-std=c99", opt, "-Wall",
+                            "-Wextra", "-Wpedantic", "-Werror", "-I", str(d), str(d / "t.c"), "-o", str(elf)],
+                           capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
         sizes = subprocess.run(["avr-size", "-A", str(elf)], capture_output=True, text=True).stdout
         data = [int(line.split()[1]) for line in sizes.splitlines() if line.startswith(".data ")]
         assert data in ([], [0]), sizes  # nothing initialised in RAM: the tables stay in flash
-    assert too_big == ["digits/mlp-fp32.pt"]
+    assert big == ["digits/mlp-fp32.pt"]
 
 
 @pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m3", "cortex-m4f"])
@@ -205,15 +204,67 @@ def test_avr_build_stops_with_a_named_error_beyond_64_kb_of_tables(tmp_path):
     assert r.returncode == 0, r.stderr
 
 
+def _wide_cartpole_checkpoint(path):
+    """CartPole's FP32 baseline widened to 8192 hidden units: the output layer's 2 rows of
+    8192 floats are 32 KB each, so no split into row tables brings them under avr-gcc's limit."""
+    import torch
+
+    from hypersnn_codegen.checkpoint import read, save
+
+    ck = read(ROOT / "examples/cartpole/mlp-fp32.pt")
+    ck["architecture"]["hidden"] = [8192]
+    ck["float_params"]["hidden"] = [{"weight": torch.zeros(8192, 4), "bias": torch.zeros(8192)}]
+    ck["float_params"]["output"] = {"weight": torch.zeros(2, 8192), "bias": torch.zeros(2)}
+    save(ck, path)
+    return path
+
+
 def test_mcu_refuses_a_model_too_big_for_avr_in_one_line(tmp_path):
-    """The digits FP32 baseline's 128x64 float table is one byte over avr-gcc's object limit:
-    `mcu --target avr` says so before building anything, and writes no JSON."""
+    """A table beyond avr-gcc's object limit: `mcu --target avr` says so in one line before
+    building anything, prints no table and writes no JSON; avr-gcc itself stops at the
+    header's #error naming the table."""
+    import subprocess
+
+    import hypersnn_codegen
+    from hypersnn_codegen.codegen import render, write_files
+
+    wide = _wide_cartpole_checkpoint(tmp_path / "wide.pt")
     out = tmp_path / "mcu.json"
-    r = run_cli("mcu", ROOT / "examples/digits/mlp-fp32.pt", "--target", "avr", "--json", out)
-    assert r.returncode != 0
+    r = run_cli("mcu", wide, "--target", "avr", "--json", out)
+    assert r.returncode != 0 and r.stdout == ""
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "cannot be built for AVR" in lines[0] and "32767 bytes per object" in lines[0], r.stderr
+    assert len(lines) == 1 and "wide.h cannot be built for AVR: table wide_l1_weight is 65536 bytes" in lines[0] \
+        and "32767 bytes per object" in lines[0], r.stderr
     assert not out.exists()
+    write_files(render(hypersnn_codegen.load(wide), "wide"), tmp_path / "c")
+    (tmp_path / "t.c").write_text('#include "wide.h"\nint main(void) { static float o[4]; return wide_act(o); }\n')
+    r = subprocess.run(["avr-gcc", "-mmcu=atmega2560", "-std=c99", "-Os", "-I", str(tmp_path / "c"),
+                        str(tmp_path / "t.c"), "-o", str(tmp_path / "t.elf")], capture_output=True, text=True)
+    first = next(line for line in r.stderr.splitlines() if "error" in line)
+    assert r.returncode != 0 and "#error" in first and "avr-gcc allows at most 32767 bytes per object" in first
+
+
+def test_digits_fp32_baseline_on_avr_keeps_its_tables_and_inputs_within_64_kb(tmp_path):
+    """The digits FP32 baseline (38 KB of tables, its 128x64 layer in two row tables) builds
+    for AVR, and the inputs compiled beside it get only the flash pgm_read_* still reaches:
+    its batches are smaller than the 32,000 bytes a small model gets, and it is bit-exact.
+    With the full 32,000 bytes the tables would end past 64 KB, and the build says so
+    instead of reading other bytes."""
+    import hypersnn_codegen
+    from hypersnn_codegen.errors import HypersnnError
+
+    if shutil.which("simavr") is None or shutil.which("avr-gcc") is None:
+        pytest.fail("avr-gcc and simavr are required (bash scripts/setup-env.sh installs them)")
+    m = hypersnn_codegen.load(ROOT / "examples/digits/mlp-fp32.pt")
+    fw = Firmware(m, "digits", "avr", workdir=str(tmp_path / "fw"))
+    assert 20_000 < fw.input_bytes < 32_000
+    obs = np.random.default_rng(5).uniform(-1, 17, (6, m.n_inputs)).astype(np.float32)
+    res = fw.check(obs, jobs=1)
+    assert res == {"inputs": 6, "mismatches": 0, "fields": []}
+    fw.input_bytes = 32_000
+    big = np.zeros((32_000 // (4 * m.n_inputs), m.n_inputs), dtype=np.float32)
+    with pytest.raises(HypersnnError, match=r"table \w+ ends at flash byte \d+, beyond the 65536 bytes"):
+        fw.build("CHECK", big, where=tmp_path / "big")
 
 
 def test_trace_inputs_are_500_closed_loop_steps_across_episodes():
