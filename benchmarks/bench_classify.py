@@ -1,6 +1,6 @@
 """The digits classifier examples: train, time, evaluate, verify, report; write the docs.
 
-    .venv/bin/python benchmarks/bench_classify.py [--docs-only]
+    .venv/bin/python benchmarks/bench_classify.py [--docs-only | --skip-train]
 
 Runs, exactly as examples/digits/README.md and docs/classification.md show them:
 
@@ -82,18 +82,23 @@ def report_args() -> list[str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--docs-only", action="store_true", help="only rewrite the docs from the stored results")
+    ap.add_argument("--skip-train", action="store_true",
+                    help="keep the shipped checkpoints and their stored training times; run evaluate, verify, "
+                         "mcu and report again (after a change to the C export)")
     a = ap.parse_args()
     RESULTS.mkdir(parents=True, exist_ok=True)
     if not a.docs_only:
         walls = {}
         for stem, config, T in MODELS:
             cmd = commands(stem, config, T)
-            walls[stem] = {"train_s": round(run(cmd["train"]), 1)}
+            if not a.skip_train:
+                walls[stem] = {"train_s": round(run(cmd["train"]), 1)}
             for step in ("evaluate", "verify", "mcu"):
                 run(cmd[step])
         run(report_args())
-        machine = f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores"
-        (RESULTS / "times.json").write_text(json.dumps({"machine": machine, "walls": walls}, indent=2) + "\n")
+        if not a.skip_train:
+            machine = f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores"
+            (RESULTS / "times.json").write_text(json.dumps({"machine": machine, "walls": walls}, indent=2) + "\n")
     write_docs()
     return 0
 
