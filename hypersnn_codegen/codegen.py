@@ -203,10 +203,10 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
 
 def _row_parts(weight, table: str) -> list[dict]:
     """The weight matrix as tables of whole rows, each within avr-gcc's object limit, so that
-    a float layer of more than 32 KB (the digits baseline's 128x64) still builds for AVR. A matrix that fits is one table
-    under its own name (the header of every such model is what it was); a larger one is
-    split into equal runs of rows, table_p0, table_p1, ..., read in the same order, so the
-    arithmetic is unchanged."""
+    a float layer of more than 32 KB (the digits baseline's 128x64) still builds for AVR.
+    A matrix that fits is one table under its own name (the header of every such model is
+    what it was); a larger one is split into equal runs of rows, table_p0, table_p1, ...,
+    read in the same order, so the arithmetic is unchanged."""
     n_out, n_in = len(weight), len(weight[0])
     fit = AVR_MAX_OBJECT // (_CTYPE_BYTES["float"] * n_in)
     n_parts = -(-n_out // fit) if fit else 1  # a row alone over the limit: nothing to gain, AVR refuses it

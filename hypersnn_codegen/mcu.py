@@ -90,11 +90,12 @@ class Firmware:
         # The inputs compiled into the firmware sit in flash beside the model's tables, and
         # pgm_read_* reaches only the first 64 KB: a large model leaves less room for them
         # (AVR_VECTORS_RESERVE keeps clear of the vector table before .progmem).
+        sizes = table_sizes(files[f"{name}.h"])
         self.input_bytes = self.spec["input_bytes"]
         if target == "avr":
-            room = AVR_MAX_TABLES + 1 - AVR_VECTORS_RESERVE - sum(n for n, _ in table_sizes(files[f"{name}.h"]))
+            room = AVR_MAX_TABLES + 1 - AVR_VECTORS_RESERVE - sum(n for n, _ in sizes)
             self.input_bytes = min(self.input_bytes, room)
-        self.tables = {table for _, table in table_sizes(files[f"{name}.h"])} | {"hsnn_inputs"}
+        self.tables = {table for _, table in sizes} | {"hsnn_inputs"}
         write_files(files, self.dir)
         fields = model.trace_fields()
         harness = _environment().get_template("mcu_harness.c.j2").render(
