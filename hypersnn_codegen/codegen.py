@@ -211,10 +211,8 @@ def _row_parts(weight, table: str) -> list[dict]:
     fit = AVR_MAX_OBJECT // (_CTYPE_BYTES["float"] * n_in)
     n_parts = -(-n_out // fit) if fit else 1  # a row alone over the limit: nothing to gain, AVR refuses it
     per = -(-n_out // n_parts)
-    if n_parts == 1:
-        return [dict(table=table, start=0, stop=n_out, row="j", weight=c_rows(weight, fmt=c_float))]
-    return [dict(table=f"{table}_p{k}", start=a, stop=min(a + per, n_out), row="j" if a == 0 else f"j - {a}",
-                 weight=c_rows(weight[a:a + per], fmt=c_float))
+    return [dict(table=table if n_parts == 1 else f"{table}_p{k}", start=a, stop=min(a + per, n_out),
+                 row="j" if a == 0 else f"j - {a}", weight=c_rows(weight[a:a + per], fmt=c_float))
             for k, a in enumerate(range(0, n_out, per))]
 
 
