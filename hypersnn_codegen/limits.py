@@ -1,0 +1,39 @@
+"""The largest model and input the tool accepts, in one place.
+
+A model is meant for a microcontroller: a few kilobytes to a few megabytes of tables. The
+bounds below are far above any such model and far below what would let a small hostile
+file cost gigabytes of memory or hours of work. Everything that reads a size from a user's
+file or command line checks it against these numbers *before* it allocates anything.
+"""
+
+from __future__ import annotations
+
+from .errors import HypersnnError
+
+MAX_HIDDEN_LAYERS = 64  # hidden layers of one model
+MAX_WIDTH = 1 << 20  # neurons of one layer, inputs of the model
+MAX_PARAMETERS = 1 << 22  # elements of all weight and bias tensors of a model together (4 Mi)
+MAX_TENSOR_ELEMENTS = MAX_PARAMETERS  # elements of any one tensor in a checkpoint
+MAX_CHECKPOINT_BYTES = 256 << 20  # size of a checkpoint file
+MAX_NESTING = 16  # depth of nested containers in a checkpoint (its layout needs 4)
+MAX_CONTAINER_ITEMS = 4096  # entries of one list or dict in a checkpoint (hidden layers, metadata)
+MAX_STRING = 4096  # characters of one string in a checkpoint
+
+
+def parameter_count(widths: list[int] | tuple[int, ...]) -> int:
+    """Weights and biases of the fully connected chain widths[0] -> widths[1] -> ..."""
+    return sum((a + 1) * b for a, b in zip(widths[:-1], widths[1:]))
+
+
+def check_network(widths: list[int] | tuple[int, ...], what: str) -> None:
+    """Refuse a network (inputs, hidden widths..., outputs) beyond the bounds, in one line."""
+    hidden = len(widths) - 2
+    if hidden > MAX_HIDDEN_LAYERS:
+        raise HypersnnError(f"{what}: {hidden} hidden layers; at most {MAX_HIDDEN_LAYERS} are supported")
+    wide = max(widths)
+    if wide > MAX_WIDTH:
+        raise HypersnnError(f"{what}: a layer of {wide} neurons; at most {MAX_WIDTH} are supported")
+    n = parameter_count(widths)
+    if n > MAX_PARAMETERS:
+        raise HypersnnError(f"{what}: {n} weights and biases; at most {MAX_PARAMETERS} are supported "
+                            "(a microcontroller model is far smaller)")
