@@ -34,19 +34,50 @@ SPIKE_RATES = ("worst", "measured")
 FORMATS = ("md", "json")
 DEFAULT_TABLE = "horowitz-45nm.json"
 
-# The paper's Tables 2-5 (rows by configuration): total energy in pJ, the sum of its layer
-# columns (LunarLander: the paper prints nJ as "J"), and Table 1's model sizes in KB.
-PAPER_TOTAL_PJ = {
-    "CartPole-v1": {"mlp-fp32": Fraction("232.8"), "snn32": Fraction("142"), "snn8": Fraction("23.76"),
-                    "snn32-hdc": Fraction("139.80243"), "snn8-hdc": Fraction("23.10243")},
-    "Acrobot-v1": {"mlp-fp32": Fraction("2191.5"), "snn32": Fraction("1238.5"), "snn8": Fraction("106.77"),
-                   "snn32-hdc": Fraction("1219.148"), "snn8-hdc": Fraction("101.068")},
-    "MountainCar-v0": {"mlp-fp32": Fraction("2621.1"), "snn32": Fraction("226.1"), "snn8": Fraction("37.97"),
-                       "snn32-hdc": Fraction("218.6462"), "snn8-hdc": Fraction("35.7662")},
-    "LunarLander-v3": {"mlp-fp32": Fraction("18115.6"), "snn32-T2": Fraction("2519.8"),
-                       "snn8-T2": Fraction("407.52"), "snn32-T4": Fraction("3430.8"),
-                       "snn8-T4": Fraction("689.66")},
+# The energy columns of the paper's per-task tables (Yan, Wang, Tang, Wong, "HyperSNN: A new
+# efficient and robust deep learning model for resource constrained control applications":
+# CartPole, Acrobot, MountainCar and Lunar Lander, one row per configuration), character for
+# character as printed, one cell per layer column. Every figure we quote as the paper's is
+# derived from these strings, so a paper figure is never our own count in disguise (the
+# CartPole MLP's output cell is printed "75pJ", though 2 x 0.9 + 20 x 3.7 = 75.8).
+PAPER_ENERGY_PRINTED = {
+    "CartPole-v1": {"mlp-fp32": ("157pJ", "75pJ"), "snn32": ("139.8pJ", "2.2pJ"),
+                    "snn8": ("23.1pJ", "0.66pJ"), "snn32-hdc": ("139.8pJ", "2.43fJ"),
+                    "snn8-hdc": ("23.1pJ", "2.43fJ")},
+    "Acrobot-v1": {"mlp-fp32": ("1478.4pJ", "713.1pJ"), "snn32": ("1219pJ", "19.5pJ"),
+                   "snn8": ("100.92pJ", "5.85pJ"), "snn32-hdc": ("1219pJ", "0.148pJ"),
+                   "snn8-hdc": ("100.92pJ", "0.148pJ")},
+    "MountainCar-v0": {"mlp-fp32": ("199.2pJ", "2152.8pJ", "269.1pJ"), "snn32": ("158.6pJ", "60pJ", "7.5pJ"),
+                       "snn8": ("17.72pJ", "18pJ", "2.25pJ"), "snn32-hdc": ("158.6pJ", "60pJ", "0.0462pJ"),
+                       "snn8-hdc": ("17.72pJ", "18pJ", "0.0462pJ")},
+    "LunarLander-v3": {"mlp-fp32": ("1.952J", "15.212J", "950.8pJ"), "snn32-T2": ("1.629J", "0.8384J", "52.4pJ"),
+                       "snn8-T2": ("0.1358J", "0.256J", "15.72pJ"), "snn32-T4": ("1.6424J", "1.6832J", "105.2pJ"),
+                       "snn8-T4": ("0.1397J", "0.5184J", "31.56pJ")},
 }
+# The paper's text for each task's headline configuration, as printed: its energy, the
+# MLP's where the text gives it, and the ratio (its abstract: "1.36% to 9.96%").
+PAPER_HEADLINE_PRINTED = {
+    "CartPole-v1": {"energy": "23.10243 pJ", "ratio": "9.96%"},
+    "Acrobot-v1": {"energy": "101.07 pJ", "ratio": "4.61%"},
+    "MountainCar-v0": {"energy": "35.7662 pJ", "ratio": "1.36%"},
+    "LunarLander-v3": {"energy": "0.6897 J", "mlp_energy": "18.1148 J", "ratio": "3.8%"},
+}
+_PRINTED_UNITS_PJ = {"fJ": Fraction(1, 1000), "pJ": Fraction(1),
+                     "J": Fraction(1000)}  # LunarLander's "J" is nJ: its layers sum with "950.8pJ" to "18.1148 J"
+
+
+def printed_pj(cell: str) -> Fraction:
+    """A printed energy cell ("2.43fJ", "157pJ", LunarLander's "1.952J") in pJ, exactly."""
+    for unit in ("fJ", "pJ", "J"):
+        if cell.endswith(unit):
+            return Fraction(cell[:-len(unit)]) * _PRINTED_UNITS_PJ[unit]
+    raise ValueError(cell)
+
+
+# The sum of each row's printed layer columns, in pJ (the paper prints no total column).
+PAPER_TOTAL_PJ = {task: {cfg: sum((printed_pj(c) for c in cells), Fraction(0)) for cfg, cells in rows.items()}
+                  for task, rows in PAPER_ENERGY_PRINTED.items()}
+# The paper's table of network structures: "Total Model Size (KB)" of its HyperSNN networks.
 PAPER_SIZE_KB = {"CartPole-v1": 0.051, "Acrobot-v1": 0.461, "MountainCar-v0": 0.047, "LunarLander-v3": 4.88}
 # The configuration the paper's text quotes for each task (its headline).
 PAPER_HEADLINE = {"CartPole-v1": "snn8-hdc", "Acrobot-v1": "snn8-hdc", "MountainCar-v0": "snn8-hdc",
@@ -273,6 +304,7 @@ def report(paths: list[str], spike_rate: str = "worst", episodes: int = 100, see
         entry.update(model_cost(model, table, activity))
         paper = PAPER_TOTAL_PJ.get(ck["task"], {}).get(entry["label"])
         entry["paper_total_energy_pj"] = None if paper is None else float(paper)
+        entry["paper_energy_printed"] = PAPER_ENERGY_PRINTED.get(ck["task"], {}).get(entry["label"])
         models.append(entry)
     # energy relative to the mlp-fp32 model of the same task, when one is in the list
     for m in models:
@@ -311,6 +343,12 @@ def fmt_pj(v: float) -> str:
     if abs(v) < 0.01:
         return f"{v * 1000:.3g} fJ"
     return f"{v:.6g} pJ"
+
+
+def exact_pj(v: Fraction) -> str:
+    """A paper figure in pJ with every digit it has (the printed cells are short decimals)."""
+    text = f"{Decimal(v.numerator) / Decimal(v.denominator):f}"
+    return (text.rstrip("0").rstrip(".") if "." in text else text) + " pJ"
 
 
 def _num(v: float) -> str:
@@ -379,8 +417,8 @@ def comparison_table(models: list[dict]) -> str:
             cells.append(fmt_pj(m["worst_total_energy_pj"]))
         ratio = m["energy_vs_baseline"]
         cells.append("-" if ratio is None else f"{100 * ratio:.2f}%")
-        paper = m["paper_total_energy_pj"]
-        cells.append("-" if paper is None else fmt_pj(paper))
+        paper = PAPER_TOTAL_PJ.get(m["task"], {}).get(m["label"])
+        cells.append("-" if paper is None else exact_pj(paper))
         rw, acc = m.get("reward"), m.get("accuracy")
         cells.append(f"{acc['accuracy']:.2f}%" if acc else "-" if not rw else f"{rw['mean']:.2f}")
         rows.append("| " + " | ".join(cells) + " |")
