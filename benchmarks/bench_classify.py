@@ -13,7 +13,8 @@ Runs, exactly as examples/digits/README.md and docs/classification.md show them:
 
 Training one model must take under 60 s on the 2-core machine (the wall time includes the
 process start, as a user sees it); the table printed at the end says whether it did.
-Writes benchmarks/results/classification.json, examples/digits/README.md and
+Writes benchmarks/results/classification/ (each JSON record with its provenance:
+commit, versions, command), examples/digits/README.md and
 docs/classification.md (template benchmarks/classification.md.in).
 """
 
@@ -33,10 +34,15 @@ ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "classification"
 FIGURES = ROOT / "docs" / "classification"
 CLI = [sys.executable, "-m", "hypersnn_codegen"]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from provenance import provenance, stamp  # noqa: E402
+
+# The compilers and emulators each command runs (recorded with their versions)
+TOOLS = {"evaluate": ("gcc",), "verify": ("gcc",), "mcu": ("arm-none-eabi-gcc", "qemu-system-arm")}
 TARGET_S = 60
 # (file stem, config, T): the baseline, the headline, and the paper's other T
 MODELS = [("mlp-fp32", "mlp-fp32", 1), ("snn8-hdc", "snn8-hdc", 1), ("snn8-hdc-T2", "snn8-hdc", 2)]
-# the paper's section 4.2 (8-bit input, 8-bit SNN, HDC output, T = 1..2)
+# the paper's section 5.2, Classification (8-bit input, 8-bit SNN, HDC output, T = 1..2)
 PAPER = [("UCI-HAR (activity, 561 features, 6 classes)", "94.53%"),
          ("ISOLET (speech, 617 features, 26 classes)", "95.77%"),
          ("FashionMNIST (images, 784 pixels, 10 classes)", "85.49%")]
@@ -71,6 +77,10 @@ def run(args: list[str]) -> float:
     if r.returncode != 0:
         sys.exit(f"failed (exit {r.returncode}): {show(args)}\n{r.stderr[-3000:]}{r.stdout[-2000:]}")
     print(f"[{wall:6.1f} s] {show(args)}", flush=True)
+    record = next((args[i + 1] for i, a in enumerate(args) if a in ("--json", "--out") and args[i + 1].endswith(".json")),
+                  None)
+    if record is not None:
+        stamp(ROOT / record, show(args), "benchmarks/bench_classify.py", TOOLS.get(args[0], ()))
     return wall
 
 
@@ -98,7 +108,10 @@ def main() -> int:
         run(report_args())
         if not a.skip_train:
             machine = f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores"
-            (RESULTS / "times.json").write_text(json.dumps({"machine": machine, "walls": walls}, indent=2) + "\n")
+            trained = [show(commands(*m)["train"]) for m in MODELS]
+            (RESULTS / "times.json").write_text(json.dumps(
+                {"machine": machine, "walls": walls,
+                 "provenance": provenance(trained, "benchmarks/bench_classify.py")}, indent=2) + "\n")
     write_docs()
     return 0
 

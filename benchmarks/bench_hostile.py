@@ -29,6 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from provenance import stamp  # noqa: E402
 from shipped import SHIPPED_DIRS, models_of  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "hostile"
@@ -62,6 +63,7 @@ def main() -> None:
             walls[model] = time.perf_counter() - t0
             if r.returncode != 0:
                 sys.exit(f"failed (exit {r.returncode}): {cmd}\n{r.stderr[-4000:]}{r.stdout[-2000:]}")
+            stamp(ROOT / args[-1], cmd, "benchmarks/bench_hostile.py", tools=("gcc", "clang"))
             print(f"[{k}/{len(todo)}, {walls[model]:5.0f} s] {cmd}", flush=True)
     rows = ["| model | inputs (random + edge) | mismatches | sanitizer reports | random inputs/s |",
             "|---|---|---|---|---|"]

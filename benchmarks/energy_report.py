@@ -10,7 +10,9 @@ For each task it runs, exactly as printed in docs/energy.md,
         --out benchmarks/results/energy/TASK.json
 
 and builds the headline table from the JSON (which holds the worst case beside the measured
-one). Nothing in docs/energy.md is typed by hand except the prose.
+one), adding its provenance (commit, versions, command) to each JSON record. The paper's
+figures come from hypersnn_codegen/report.py, which holds its energy cells as printed.
+Nothing in docs/energy.md is typed by hand except the prose.
 """
 
 from __future__ import annotations
@@ -28,13 +30,20 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from shipped import HEADLINE_STEMS, TASK_DIRS, models_of  # noqa: E402
 
-from hypersnn_codegen.report import PAPER_HEADLINE, PAPER_SIZE_KB, PAPER_TOTAL_PJ, fmt_pj  # noqa: E402
+from provenance import stamp  # noqa: E402
+
+from hypersnn_codegen.report import (PAPER_ENERGY_PRINTED, PAPER_HEADLINE, PAPER_HEADLINE_PRINTED,  # noqa: E402
+                                     PAPER_SIZE_KB, PAPER_TOTAL_PJ, exact_pj, fmt_pj)
 
 EPISODES = 100
 
 
+def show(args: list[str]) -> str:
+    return "hypersnn-codegen " + " ".join(shlex.quote(a) for a in args)
+
+
 def run(args: list[str]) -> str:
-    cmd = "hypersnn-codegen " + " ".join(shlex.quote(a) for a in args)
+    cmd = show(args)
     print("$", cmd, flush=True)
     r = subprocess.run([sys.executable, "-m", "hypersnn_codegen", *args], cwd=ROOT, capture_output=True,
                        text=True)
@@ -45,7 +54,7 @@ def run(args: list[str]) -> str:
 
 def headline(results: dict[str, dict]) -> list[str]:
     rows = ["| task | configuration | paper (pJ) | ours, worst case | ours, measured rate | "
-            "ours / our mlp-fp32 (worst) | (measured) | paper / its MLP | reward (measured) |",
+            "ours / our mlp-fp32 (worst) | (measured) | paper / its MLP (printed in its text) | reward (measured) |",
             "|---|---|---|---|---|---|---|---|---|"]
     for task, data in results.items():
         paper_cfg = PAPER_HEADLINE[task]
@@ -55,9 +64,10 @@ def headline(results: dict[str, dict]) -> list[str]:
                 continue
             p = paper.get(m["label"], paper[paper_cfg])
             rows.append(
-                f"| {task} | {m['label']} | {float(p):.6g} ({paper_cfg}) | {fmt_pj(m['worst_total_energy_pj'])} | "
+                f"| {task} | {m['label']} | {exact_pj(p)[:-3]} ({paper_cfg}) | {fmt_pj(m['worst_total_energy_pj'])} | "
                 f"{fmt_pj(m['total_energy_pj'])} | {100 * m['worst_energy_vs_baseline']:.2f}% | "
-                f"{100 * m['energy_vs_baseline']:.2f}% | {100 * float(p / paper['mlp-fp32']):.2f}% | "
+                f"{100 * m['energy_vs_baseline']:.2f}% | {100 * float(p / paper['mlp-fp32']):.2f}% "
+                f"({PAPER_HEADLINE_PRINTED[task]['ratio']}) | "
                 f"{m['reward']['mean']:.2f} |")
     return rows
 
@@ -86,15 +96,22 @@ def main() -> None:
         meas_args = ["report", *paths, "--summary", "--spike-rate", "measured", "--episodes", str(EPISODES)]
         meas_md = run(meas_args)
         json_path = f"benchmarks/results/energy/{d}.json"
-        run(["report", *paths, "--format", "json", "--spike-rate", "measured", "--episodes", str(EPISODES),
-             "--out", json_path])
+        json_args = ["report", *paths, "--format", "json", "--spike-rate", "measured", "--episodes", str(EPISODES),
+                     "--out", json_path]
+        run(json_args)
+        stamp(ROOT / json_path, show(json_args), "benchmarks/energy_report.py")
         results[task] = json.loads((ROOT / json_path).read_text())
         paper = PAPER_TOTAL_PJ[task]
-        paper_rows = ["| configuration | paper total | paper / its MLP |", "|---|---|---|"]
-        paper_rows += [f"| {c} | {fmt_pj(float(v))} | {100 * float(v / paper['mlp-fp32']):.2f}% |"
-                       for c, v in paper.items()]
+        paper_rows = ["| configuration | the paper's energy columns, as printed | their sum | sum / its MLP's |",
+                      "|---|---|---|---|"]
+        paper_rows += [f"| {c} | {' + '.join(PAPER_ENERGY_PRINTED[task][c])} | {exact_pj(v)} | "
+                       f"{100 * float(v / paper['mlp-fp32']):.2f}% |" for c, v in paper.items()]
+        said = PAPER_HEADLINE_PRINTED[task]
+        text = (f"Its text: {PAPER_HEADLINE[task]} {said['energy']}, {said['ratio']} of the MLP"
+                + (f" ({said['mlp_energy']})" if "mlp_energy" in said else "") + ".")
         sections += [f"## {task}", "",
-                     "The paper's figures (the sum of its table's layer columns):", "", *paper_rows, "",
+                     "The paper's figures (its table's layer columns; it prints no total):", "", *paper_rows, "",
+                     text, "",
                      "Ours, worst case (every neuron fires at every step, the paper's count):", "",
                      "```", "hypersnn-codegen " + " ".join(shlex.quote(a) for a in worst_args), "```", "",
                      *worst_md.strip().splitlines()[1:], "",
