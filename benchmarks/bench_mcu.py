@@ -39,7 +39,7 @@ from shipped import HEADLINE_STEMS, SHIPPED_DIRS, models_of  # noqa: E402
 
 TARGETS = ["cortex-m0plus", "cortex-m3", "cortex-m4f", "avr"]
 RESULTS = ROOT / "benchmarks" / "results" / "mcu"
-PARTS = RESULTS / "parts"  # --per-model: one JSON per model, so a long AVR run can resume
+PARTS = ROOT / "benchmarks" / "out" / "mcu-parts"  # --per-model: one JSON per model, so a long AVR run can resume (a cache, not committed)
 
 
 @functools.cache
