@@ -169,6 +169,27 @@ def _from_scratch(e: dict) -> float:
     return own + (e["teacher_wall_time_s"] or 0.0) if e["teacher_reused"] else own
 
 
+def mlp_vs_paper(results: dict) -> list[tuple[str, float, float]]:
+    """(task, our FP32 MLP's mean reward, the paper's) for each task with both."""
+    return [(e["task"], e["reward_mean"], e["paper_reward"]) for e in results.values()
+            if e["config"] == "mlp-fp32" and e["paper_reward"] is not None]
+
+
+def training_differs(results: dict) -> list[str]:
+    """Why our rewards are not the paper's, and how far apart the two FP32 baselines are."""
+    gaps = [f"{task.split('-')[0]} {'equal (both at the cap)' if ours == paper else f'{100 * (ours - paper) / abs(paper):+.1f}%'}"
+            f" ({ours:.2f} vs {paper:g})" for task, ours, paper in mlp_vs_paper(results)]
+    return ["**Our training is not the paper's**, so our rewards beside its are two different",
+            "experiments, not a reproduction of its numbers. The paper trains each small network with",
+            "DQN and fine-tunes it layer by layer (PyTorch 1.6 and 1.7, \"AI gym\"). We train a",
+            "Stable-Baselines3 DQN teacher on a float 256x256 MLP, on a shaped reward for CartPole and",
+            "MountainCar, and distil it into the paper's network (docs/training.md), on Gymnasium,",
+            "the maintained successor of OpenAI Gym (its environment versions, e.g. LunarLander-v3;",
+            "the package versions we test with are in requirements-lock.txt). Our own FP32 MLP baselines beat",
+            "the paper's, by (ours - paper) / |paper|: " + "; ".join(gaps) + ". Compare each",
+            "configuration with our MLP of its task (\"vs our FP32 MLP\"), not with the paper's reward."]
+
+
 def write_docs(results: dict) -> None:
     machine = (f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
                f"Python {platform.python_version()}")
@@ -181,7 +202,8 @@ def write_docs(results: dict) -> None:
              "MountainCar 200, LunarLander 1000. Each row names the command that produced its cell;",
              "`verify` compares the exported C with the Python reference over the same 100 episodes,",
              "1,000,000 random and ~20,000 edge-value inputs. \"vs our FP32 MLP\" is",
-             "(ours - MLP) / |MLP| for the same task: positive means more reward than the baseline.", ""]
+             "(ours - MLP) / |MLP| for the same task: positive means more reward than the baseline.", "",
+             *training_differs(results), ""]
     for task in TASK_DIRS:
         rows = [(p, e) for p, e in results.items() if e["task"] == task]
         if not rows:
