@@ -29,6 +29,8 @@ pip_install() {  # this machine's pip config names local mirrors that may be abs
   .venv/bin/python -m pip install -q "$@" 2> >(grep -v "WARNING: Location" >&2)
 }
 pip_install --upgrade pip
-# torch first and pinned: the CPU build; an unpinned "torch" would pull a multi-GB CUDA build
-pip_install "torch==2.13.0"
-pip_install ".[test]"
+# Every package at the version the tests run with: requirements-lock.txt (pyproject.toml only
+# declares ranges). torch first and pinned: the CPU build; an unpinned "torch" would pull a
+# multi-GB CUDA build.
+pip_install -c requirements-lock.txt "torch==2.13.0"
+pip_install -c requirements-lock.txt ".[test]"
