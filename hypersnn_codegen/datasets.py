@@ -38,18 +38,30 @@ Blank lines in the text formats are skipped; line numbers in messages count them
 
 Every problem with the files raises HypersnnError with a one-line message naming the file
 (and the line for text formats), so the CLI can print it instead of a traceback.
+
+The files are untrusted. Only regular files are read (a FIFO, a device such as /dev/zero, a
+socket or a directory, also behind a symbolic link, is refused without being opened in a
+way that could block); at most MAX_FILE_BYTES of each, after decompression, and a gzip
+stream is inflated piece by piece so that a small bomb stops at the cap. Parsing holds at
+most a few times a file's size in memory and builds no array from a declared size that the
+file's length does not back.
 """
 
 from __future__ import annotations
 
 import gzip
 import os
+import re
+import stat
 import zlib
+from array import array
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import NoReturn
 
 import numpy as np
 
+from . import limits
 from .errors import HypersnnError
 
 SOURCES = ("digits", "uci-har", "isolet", "fashion-mnist")
@@ -65,6 +77,17 @@ FASHION_CLASSES = ("T-shirt/top", "Trouser", "Pullover", "Dress", "Coat",
 
 _IDX_IMAGES = 0x00000803  # unsigned byte, 3 dimensions
 _IDX_LABELS = 0x00000801  # unsigned byte, 1 dimension
+
+# The most bytes read from one data file, after decompression. The largest published file,
+# UCI-HAR's train/X_train.txt, is 66 MB (Fashion-MNIST's training images inflate to 47 MB,
+# ISOLET's training file to 40 MB); 4x that leaves room for variants and bounds what a small
+# hostile file (a gzip bomb, a link to /dev/zero) can cost. A text file parses into at most
+# about 6x its size (float64 values, then float32), so a file at the cap costs ~2 GB at peak.
+MAX_FILE_BYTES = 256 << 20
+_READ_CHUNK = 1 << 20  # a gzip stream is inflated this much at a time
+# The longest line a text format accepts, per field: the published values take 8 to 16
+# characters. A bound is needed because splitting one huge line costs ~50 bytes per token.
+_FIELD_CHARS = 64
 
 
 @dataclass(frozen=True)
@@ -154,19 +177,50 @@ def _missing(path: str, wants: str, hint: str = "") -> NoReturn:
     raise _err(path, f"no such file ({wants}){hint}")
 
 
-def _read_bytes(path: str) -> bytes:
-    """The file's content, gunzipped when the name ends in .gz."""
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+
+
+def _not_regular(path: str, mode: int) -> HypersnnError:
+    kind = next((k for is_kind, k in _KINDS if is_kind(mode)), "not a regular file")
+    link = f" (a symbolic link to {_show(os.path.realpath(path))})" if os.path.islink(path) else ""
+    return _err(path, f"is {kind}{link}, expected a regular file")
+
+
+def _mib(n: int) -> str:
+    return f"{n} bytes ({n / (1 << 20):g} MiB)"
+
+
+def _read_bytes(path: str) -> bytes | bytearray:
+    """The file's content, gunzipped when the name ends in .gz: at most MAX_FILE_BYTES of
+    it (after decompression), from a regular file only."""
+    cap = MAX_FILE_BYTES  # read at call time, so that tests can lower it
+    gz = path.endswith(".gz")
     try:
-        if path.endswith(".gz"):
-            with gzip.open(path, "rb") as f:
-                data = f.read()
-        else:
-            with open(path, "rb") as f:
-                data = f.read()
+        # stat before opening: an ordinary open of a FIFO blocks until a writer appears.
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise _not_regular(path, st.st_mode)
+        if not gz and st.st_size > cap:
+            raise _err(path, f"{_mib(st.st_size)}; a data file may have at most {_mib(cap)}")
+        # O_NONBLOCK and the fstat below: the path may have been swapped for a FIFO or a
+        # device since the stat; what is read is what was checked.
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+                     | getattr(os, "O_CLOEXEC", 0))
+        with open(fd, "rb") as f:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise _not_regular(path, st.st_mode)
+            if gz:
+                with gzip.GzipFile(fileobj=f, mode="rb") as g:
+                    data = _read_capped(path, g, cap, "inflates to more than")
+            else:  # capped too: the file may have grown since the stat
+                data = _read_capped(path, f, cap, "holds more than")
     except FileNotFoundError:
         raise _err(path, "no such file") from None
     except IsADirectoryError:
-        raise _err(path, "is a directory, expected a file") from None
+        raise _err(path, "is a directory, expected a regular file") from None
     except PermissionError:
         raise _err(path, "cannot read it: permission denied") from None
     except gzip.BadGzipFile as e:
@@ -178,7 +232,7 @@ def _read_bytes(path: str) -> bytes:
         raise _err(path, f"truncated or corrupt gzip data ({e})") from None
     except OSError as e:
         raise _err(path, f"cannot read it ({e.strerror or e})") from None
-    if not path.endswith(".gz"):
+    if not gz:
         # A compressed file under the uncompressed name would otherwise surface as an
         # obscure parse error on line 1.
         if data[:2] == b"\x1f\x8b":
@@ -188,57 +242,95 @@ def _read_bytes(path: str) -> bytes:
     return data
 
 
-def _read_text(path: str) -> tuple[list[str], list[int]]:
-    """The non-blank lines of a text file and their 1-based line numbers."""
+def _read_capped(path: str, f, cap: int, over: str) -> bytearray:
+    """What `f` reads, a chunk at a time, refused as soon as it exceeds `cap`: a few
+    kilobytes of gzip inflate to gigabytes, and one read(cap) would allocate all of cap."""
+    out = bytearray()
+    while chunk := f.read(_READ_CHUNK):
+        if len(out) + len(chunk) > cap:
+            raise _err(path, f"{over} {_mib(cap)}; a data file may have at most that"
+                             + (" after decompression" if isinstance(f, gzip.GzipFile) else ""))
+        out += chunk
+    return out
+
+
+# A non-blank line from its first non-space character: a stray leading space changes no
+# field count. Linear (no backtracking), and finditer skips runs of blank lines in C.
+_NONBLANK = re.compile(r"\S[^\n]*")
+
+
+def _read_text(path: str) -> Iterator[tuple[int, str]]:
+    """The non-blank lines of a text file with their 1-based line numbers, one at a time
+    (a list of every line would cost ~50 bytes a line: 10x a file of short lines)."""
     data = _read_bytes(path)
-    if not data.strip():
-        raise _err(path, "is empty")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         line = data.count(b"\n", 0, e.start) + 1
         raise _err(path, f"line {line}: not a text file (byte 0x{data[e.start]:02x} at offset "
                          f"{e.start} is not UTF-8)") from None
-    # split("\n") rather than splitlines(): the latter also breaks at \x0b, \x1c etc., which
-    # would make our line numbers disagree with an editor's. A trailing \r is whitespace.
-    raw = text.split("\n")
-    linenos = [i + 1 for i, line in enumerate(raw) if line.strip()]
-    return [raw[i - 1] for i in linenos], linenos
+    del data
+    if _NONBLANK.search(text) is None:
+        raise _err(path, "is empty")
+    return _numbered_lines(text)
 
 
-def _table(path: str, lines: list[str], linenos: list[int], n_fields: int, sep: str | None,
-           noun: str, label_field: int | None = None, detail: str = "") -> np.ndarray:
-    """Parse lines of exactly `n_fields` numbers into float64 [rows, n_fields].
+def _numbered_lines(text: str) -> Iterator[tuple[int, str]]:
+    # Lines end at "\n" only (splitlines() would also break at \x0b, \x1c etc. and make the
+    # line numbers disagree with an editor's); a trailing \r is whitespace.
+    lineno, pos = 1, 0
+    for m in _NONBLANK.finditer(text):
+        lineno += text.count("\n", pos, m.start())
+        pos = m.start()
+        yield lineno, m.group()
+
+
+def _table(path: str, lines: Iterator[tuple[int, str]], n_fields: int, sep: str | None,
+           noun: str, label_field: int | None = None, detail: str = "",
+           max_rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Parse lines of exactly `n_fields` numbers into float64 [rows, n_fields]; return it
+    and the rows' line numbers. Reads at most `max_rows` rows when given (the rest of the
+    file is not looked at).
 
     One pass, line by line, so that the first bad line is the one named: row-wise
     float() on split tokens loads UCI-HAR's 4M values in about a second, and unlike
-    np.loadtxt it can say which line and which field went wrong."""
-    out = np.empty((len(lines), n_fields), dtype=np.float64)
-    for r, line in enumerate(lines):
+    np.loadtxt it can say which line and which field went wrong. The values grow in an
+    array("d"), 8 bytes each: no size is allocated before lines back it."""
+    values, linenos = array("d"), array("q")
+    longest = n_fields * _FIELD_CHARS
+    for lineno, line in lines:
+        if max_rows is not None and len(linenos) == max_rows:
+            break
+        if len(line) > longest:
+            raise _err(path, f"line {lineno} is {len(line)} characters long; {n_fields} {noun} "
+                             f"take at most {longest}{detail}")
         tokens = line.split(sep)
         if len(tokens) != n_fields:
-            raise _err(path, f"line {linenos[r]} has {len(tokens)} {noun}, expected {n_fields}{detail}")
+            raise _err(path, f"line {lineno} has {len(tokens)} {noun}, expected {n_fields}{detail}")
         try:
-            out[r] = list(map(float, tokens))
+            values.extend(map(float, tokens))
         except ValueError:
             for c, tok in enumerate(tokens):
                 try:
                     float(tok)
                 except ValueError:
                     what = "the label" if c == label_field else f"value {c + 1}"
-                    raise _err(path, f"line {linenos[r]}: {what} {_token(tok)} is not a number") from None
+                    raise _err(path, f"line {lineno}: {what} {_token(tok)} is not a number") from None
             raise  # unreachable: some token failed above
+        linenos.append(lineno)
+    out = np.frombuffer(values, dtype=np.float64).reshape(-1, n_fields)
+    rows = np.frombuffer(linenos, dtype=np.int64)
     # float() accepts "nan" and "inf"; a model cannot train on them, so name the first.
     bad = ~np.isfinite(out)
     if label_field is not None:
         bad[:, label_field] = False  # the label check reports these with a better message
     if bad.any():
         r, c = (int(v) for v in np.argwhere(bad)[0])
-        raise _err(path, f"line {linenos[r]}: value {c + 1} is {out[r, c]} (not finite)")
-    return out
+        raise _err(path, f"line {rows[r]}: value {c + 1} is {out[r, c]} (not finite)")
+    return out, rows
 
 
-def _to_float32(path: str, x: np.ndarray, linenos: list[int]) -> np.ndarray:
+def _to_float32(path: str, x: np.ndarray, linenos: np.ndarray) -> np.ndarray:
     # A finite float64 can still overflow float32; catch it here rather than as an inf
     # appearing in training.
     with np.errstate(over="ignore"):
@@ -250,7 +342,7 @@ def _to_float32(path: str, x: np.ndarray, linenos: list[int]) -> np.ndarray:
     return x32
 
 
-def _labels(path: str, values: np.ndarray, linenos: list[int], hi: int) -> np.ndarray:
+def _labels(path: str, values: np.ndarray, linenos: np.ndarray, hi: int) -> np.ndarray:
     """Labels written 1..hi (possibly as "3." or "3.0") -> int64 0..hi-1, naming the first
     line that is not an integer in range."""
     ok = np.isfinite(values) & (values == np.round(values)) & (values >= 1) & (values <= hi)
@@ -264,8 +356,11 @@ def _labels(path: str, values: np.ndarray, linenos: list[int], hi: int) -> np.nd
 
 
 def _rows_match(x_path: str, n_x: int, y_path: str, n_y: int) -> None:
+    """The label file was read up to n_x + 1 rows (no further: a file of short lines is
+    cheap to write and costly to hold), so n_y > n_x means "more than n_x"."""
     if n_x != n_y:
-        raise HypersnnError(f"{_show(x_path)} has {n_x} rows but {_show(y_path)} has {n_y} "
+        has = f"more than {n_x}" if n_y > n_x else f"{n_y}"
+        raise HypersnnError(f"{_show(x_path)} has {n_x} rows but {_show(y_path)} has {has} "
                             f"labels; they must match row for row")
 
 
@@ -326,9 +421,7 @@ def _load_har(spec: str, root: str) -> Dataset:
     for split in ("train", "test"):
         for kind in ("X", "y"):
             p = os.path.join(root, split, f"{kind}_{split}.txt")
-            if not os.path.isfile(p):
-                if os.path.isdir(p):
-                    raise _err(p, "is a directory, expected a file")
+            if not os.path.exists(p):  # anything else that is not a regular file: _read_bytes
                 _missing(p, wants)
             paths[kind, split] = p
 
@@ -336,11 +429,10 @@ def _load_har(spec: str, root: str) -> Dataset:
     parts = {}
     for split in ("train", "test"):
         xp, yp = paths["X", split], paths["y", split]
-        lines, linenos = _read_text(xp)
-        x = _to_float32(xp, _table(xp, lines, linenos, HAR_FEATURES, None, "values"), linenos)
-        lines, linenos = _read_text(yp)
-        y = _labels(yp, _table(yp, lines, linenos, 1, None, "values", label_field=0)[:, 0],
-                    linenos, HAR_CLASSES)
+        x, linenos = _table(xp, _read_text(xp), HAR_FEATURES, None, "values")
+        x = _to_float32(xp, x, linenos)
+        y, linenos = _table(yp, _read_text(yp), 1, None, "values", label_field=0, max_rows=len(x) + 1)
+        y = _labels(yp, y[:, 0], linenos, HAR_CLASSES)
         _rows_match(xp, len(x), yp, len(y))
         parts[split] = (x, y)
     return _finish("uci-har", "UCI-HAR", spec, *parts["train"], *parts["test"], class_names,
@@ -350,9 +442,8 @@ def _load_har(spec: str, root: str) -> Dataset:
 def _har_class_names(path: str) -> tuple[str, ...]:
     if not os.path.exists(path):
         return tuple(str(i) for i in range(1, HAR_CLASSES + 1))
-    lines, linenos = _read_text(path)
     names: dict[int, str] = {}
-    for line, n in zip(lines, linenos):
+    for n, line in _read_text(path):
         parts = line.split(None, 1)
         if len(parts) != 2:
             raise _err(path, f"line {n}: expected 'ID NAME' (e.g. '1 WALKING'), got {_token(line)}")
@@ -364,7 +455,14 @@ def _har_class_names(path: str) -> tuple[str, ...]:
             raise _err(path, f"line {n}: activity id {k} is outside 1..{HAR_CLASSES}")
         if k in names:
             raise _err(path, f"line {n}: activity id {k} appears twice")
-        names[k] = parts[1].strip()
+        name = parts[1].strip()
+        # The names go into the checkpoint's metadata and onto evaluate's terminal output.
+        if len(name) > limits.MAX_STRING:
+            raise _err(path, f"line {n}: activity name of {len(name)} characters; at most "
+                             f"{limits.MAX_STRING}")
+        if not name.isprintable():
+            raise _err(path, f"line {n}: activity name {_token(name)} holds control characters")
+        names[k] = name
     absent = [k for k in range(1, HAR_CLASSES + 1) if k not in names]
     if absent:
         raise _err(path, f"no name for activity id {absent[0]}; expected ids 1..{HAR_CLASSES}")
@@ -378,10 +476,9 @@ def _load_isolet(spec: str, root: str) -> Dataset:
     parts, paths = [], []
     for base in ("isolet1+2+3+4.data", "isolet5.data"):
         p = _pick(root, [base, base + ".gz"], wants)
-        lines, linenos = _read_text(p)
-        table = _table(p, lines, linenos, ISOLET_FEATURES + 1, ",",
-                       "fields", label_field=ISOLET_FEATURES,
-                       detail=f" ({ISOLET_FEATURES} features, then the class label)")
+        table, linenos = _table(p, _read_text(p), ISOLET_FEATURES + 1, ",",
+                                "fields", label_field=ISOLET_FEATURES,
+                                detail=f" ({ISOLET_FEATURES} features, then the class label)")
         x = _to_float32(p, table[:, :ISOLET_FEATURES], linenos)
         y = _labels(p, table[:, ISOLET_FEATURES], linenos, ISOLET_CLASSES)
         parts += [x, y]
@@ -452,6 +549,11 @@ def _idx_images(path: str) -> tuple[np.ndarray, tuple[int, int]]:
         raise _err(path, "holds no images (the header's count is 0)")
     if rows == 0 or cols == 0:
         raise _err(path, f"header says the images are {rows}x{cols}; both sizes must be positive")
+    # Every pixel is a model input. The header's product must also equal the length read
+    # (_idx_body), which MAX_FILE_BYTES bounds, before any array is built.
+    if rows * cols > limits.MAX_WIDTH:
+        raise _err(path, f"header says the images are {rows}x{cols} = {rows * cols} pixels; a model "
+                         f"takes at most {limits.MAX_WIDTH} inputs")
     says = f"{count} images of {rows}x{cols}"
     pixels = _idx_body(path, data, 16, count * rows * cols, says)
     # Row-major flattening is the idx layout itself, so reshape is free and matches the

@@ -1,0 +1,424 @@
+"""Every file the tool writes goes through here: whole or not at all, on any file system.
+
+One file (`write_file`): the bytes go to a temporary file in the target's own directory
+(so the final rename never crosses a file system, even when the target sits on a mount
+point), are flushed and fsynced, optionally checked (a checkpoint must load), then
+renamed over the target with os.replace and the directory is fsynced. Readers see the old
+file or the new one, never a part. The temporary name is short and fixed-length
+(`.hypersnn-tmp-XXXXXXXX`), so a legal target name of up to NAME_MAX characters works.
+New files are created with mode 0o666, so they get 0o666 & ~umask like any other
+program's files (mkstemp's 0o600 is not used).
+
+A set of files (`write_set`, the exported NAME.h with its runtime header; robustness's
+results): a sequence of renames cannot replace two files atomically, so the set has one
+*commit file*, renamed last, and *support files*, renamed before it:
+
+1. every file is written and fsynced into a staging directory `.hypersnn-stage-XXXXXXXX`
+   *inside* the target directory (same file system, so the renames are atomic);
+2. each support file that differs from the one in place is renamed into place (the
+   runtime header is the same file for every model of one tool version, so usually
+   nothing is renamed here); the file it replaces is first hard-linked into the stage's
+   `.old/` (a new name is recorded in `.added/`), so that it can be put back;
+3. the commit file is renamed into place: from this rename on, the new set is there;
+4. the staging directory is removed.
+
+Guarantee. A failure that raises (a full disk, a read-only file system, Ctrl-C) at any
+step leaves the directory as it was: the renamed support files are put back from `.old/`
+(or removed, when `.added/` says they were new) and the stage is removed. A crash
+(kill -9, power loss) leaves the commit file either old or new, whole; a new commit file
+always has its new support files beside it (they were renamed, and fsynced, first). Only
+a crash during step 2 - which renames something only when the support files differ - can
+leave an old commit file beside new support files; the next `write_set` into that
+directory first undoes it: a stale stage that still holds files other than `.old/` and
+`.added/` was not committed, so its `.old/` files go back and its `.added/` names are
+removed; then every stale stage is deleted. A stage is stale when nobody holds the
+directory's lock: every writer holds an flock on the target directory while it has a
+temporary file or stage there (the kernel drops the lock of a killed process), so two
+writers never clean up each other's work. Where a file system has no flock, the writer
+works without the lock and leaves stale stages alone.
+
+Errors: every OSError becomes one HypersnnError naming the user's path and the system's
+reason (strerror), via `os_error`; nothing is left behind (the temporary file, the stage
+and any directories this write created are removed).
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import json
+import os
+import secrets
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import BinaryIO, Callable, Union
+
+from .errors import HypersnnError
+
+TEMP_PREFIX = ".hypersnn-tmp-"
+STAGE_PREFIX = ".hypersnn-stage-"
+_OLD, _ADDED = ".old", ".added"  # in a stage: what the renamed support files replaced
+# Test hook: "STEP" makes the writer announce "hypersnn-test: paused at STEP" on stderr and
+# sleep at that step, so a test can kill it there (steps: "staged", "support", "written").
+PAUSE_ENV = "HYPERSNN_TEST_PAUSE_AT"
+
+Data = Union[bytes, str, Callable[[BinaryIO], None]]
+
+
+def os_error(e: OSError, path, what: str | None = None) -> HypersnnError:
+    """The one-line error for an OSError while writing `path` (the user's name for it)."""
+    where = f"{what} {path}" if what else str(path)
+    reason = e.strerror or str(e)
+    culprit = e.filename
+    if culprit is not None and str(culprit) != str(path) and not _is_ours(culprit):
+        reason = f"{culprit}: {reason}"  # a parent directory, a symbolic link's target
+    return HypersnnError(f"{where}: cannot write: {reason}")
+
+
+def write_file(path: str | os.PathLike, data: Data, what: str | None = None,
+               check: Callable[[str], object] | None = None) -> Path:
+    """Write one file atomically (module docstring). `data`: bytes, text (UTF-8) or a
+    function writing to a binary file object. `check(temporary path)` may raise to refuse
+    what was written before it replaces anything. `what` names the option in errors."""
+    created: list[Path] = []
+    tmp = None
+    try:
+        target = _target(Path(path))
+        created = _make_dirs(target.parent, output=False)
+        with _DirLock(target.parent) as locked:
+            if locked:
+                _clean_stale(target.parent)
+            tmp, fh = _create_temp(target.parent)
+            with fh:
+                _write(fh, data)
+            if check is not None:
+                check(str(tmp))
+            _pause("written")
+            os.replace(tmp, target)
+            tmp = None
+            _fsync_dir(target.parent)
+        return Path(path)
+    except BaseException as e:
+        if tmp is not None:
+            _unlink_quiet(tmp)
+        _remove_dirs(created)
+        if isinstance(e, OSError):
+            raise os_error(e, path, what) from None
+        raise
+
+
+def write_text(path, text: str, what: str | None = None) -> Path:
+    return write_file(path, text, what)
+
+
+def write_json(path, data, what: str | None = None) -> Path:
+    return write_file(path, json.dumps(data, indent=2, sort_keys=True) + "\n", what)
+
+
+def write_set(files: dict[str, bytes | str], out_dir: str | os.PathLike, commit: str,
+              what: str | None = "--out") -> list[Path]:
+    """Write `files` ({bare file name: contents}) into out_dir as one set whose commit
+    file is renamed last (module docstring). Returns the paths, commit file last."""
+    if commit not in files or any(not _bare(n) for n in files):
+        raise ValueError("write_set: bare file names, the commit file among them")
+    out = Path(out_dir)
+    created: list[Path] = []
+    stage = None
+    renamed: list[str] = []  # support files moved into place, in order
+    committed = False
+    try:
+        created = _make_dirs(out, output=True)
+        with _DirLock(out) as locked:
+            if locked:
+                _clean_stale(out)
+            stage = _create_stage(out)
+            for name, text in files.items():
+                with _open_new(stage / name) as fh:
+                    _write(fh, text)
+            _fsync_dir(stage)
+            _pause("staged")
+            for name in [n for n in files if n != commit]:
+                if _same_file_contents(out / name, stage / name):
+                    os.unlink(stage / name)  # already in place: nothing to replace
+                    continue
+                _keep_old(out / name, stage)
+                os.replace(stage / name, out / name)
+                renamed.append(name)
+                _pause("support")
+            if renamed:
+                _fsync_dir(out)  # the support files are durable before the commit file moves
+            os.replace(stage / commit, out / commit)
+            committed = True
+            _fsync_dir(out)
+            shutil.rmtree(stage, ignore_errors=True)
+        return [out / n for n in files if n != commit] + [out / commit]
+    except BaseException as e:
+        if stage is not None:
+            if committed or _undo(out, stage, renamed):
+                shutil.rmtree(stage, ignore_errors=True)  # else it stays for the next writer to undo
+        if not committed:
+            _remove_dirs(created)
+        if isinstance(e, OSError):
+            raise os_error(e, e.filename if _bare_in(e.filename, out) else out, what) from None
+        raise
+
+
+# ----------------------------------------------------------------------- helpers
+
+def _is_ours(name) -> bool:
+    return any(part.startswith((TEMP_PREFIX, STAGE_PREFIX)) for part in Path(str(name)).parts)
+
+
+def _bare(name: str) -> bool:
+    return bool(name) and name not in (".", "..") and "/" not in name and "\0" not in name
+
+
+def _bare_in(filename, out: Path) -> bool:
+    """Whether an error's file name is one of the set's files in out (name it then)."""
+    return filename is not None and Path(str(filename)).parent == out and not _is_ours(filename)
+
+
+def _target(path: Path) -> Path:
+    """Where to write: through a symbolic link to the file it names; refuse a dangling
+    link and a directory."""
+    if os.path.islink(path):
+        if not os.path.exists(path):
+            raise OSError(errno.ENOENT, "is a dangling symbolic link", str(path))
+        path = Path(os.path.realpath(path))
+    if os.path.isdir(path):
+        raise OSError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+    return path
+
+
+def _missing_dirs(d: Path, output: bool) -> list[Path]:
+    """The directories to create for d (d first, then its parents); OSError when d or its
+    nearest existing ancestor is not a directory (a file, a dangling symbolic link).
+    output: d is the output directory itself (not the parent of an output file)."""
+    missing = []
+    p = d
+    while not os.path.lexists(p) and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    if os.path.lexists(p) and not os.path.isdir(p):
+        if os.path.islink(p) and not os.path.exists(p):
+            raise OSError(errno.ENOENT, "is a dangling symbolic link", str(p))
+        if output and p == d:
+            raise OSError(errno.ENOTDIR, "exists and is not a directory", str(p))
+        raise OSError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(p))
+    return missing
+
+
+def check_directory(path: str | os.PathLike, what: str | None = "--out") -> None:
+    """Refuse now, before a long run, an output directory that write_set would refuse
+    (it, or its nearest existing ancestor, is a file or a dangling symbolic link)."""
+    try:
+        _missing_dirs(Path(path), output=True)
+    except OSError as e:
+        raise os_error(e, path, what) from None
+
+
+def check_file(path: str | os.PathLike, what: str | None = None) -> None:
+    """Refuse now, before a long run, an output file that write_file would refuse (a
+    directory, a dangling symbolic link, a parent that is not a directory)."""
+    try:
+        _missing_dirs(_target(Path(path)).parent, output=False)
+    except OSError as e:
+        raise os_error(e, path, what) from None
+
+
+def _make_dirs(d: Path, output: bool) -> list[Path]:
+    """Create d and its missing parents; return the directories created, outermost first."""
+    missing = _missing_dirs(d, output)
+    created = []
+    try:
+        for q in reversed(missing):
+            try:
+                os.mkdir(q)
+            except FileExistsError:
+                if not q.is_dir():
+                    raise
+                continue  # made by someone else meanwhile: not ours to remove
+            created.append(q)
+    except BaseException:
+        _remove_dirs(created)
+        raise
+    return created
+
+
+def _remove_dirs(created: list[Path]) -> None:
+    for q in reversed(created):
+        try:
+            os.rmdir(q)  # only if still empty
+        except OSError:
+            pass
+
+
+class _DirLock:
+    """flock on a directory for the duration of a write; `with` gives whether it is held."""
+
+    def __init__(self, directory: Path):
+        self.directory, self.fd = directory, None
+
+    def __enter__(self) -> bool:
+        try:
+            self.fd = os.open(self.directory, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+        except OSError:
+            return False
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX)
+        except OSError:  # no flock on this file system: work unlocked, clean nothing
+            os.close(self.fd)
+            self.fd = None
+            return False
+        return True
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # releases the lock
+
+
+def _clean_stale(directory: Path) -> None:
+    """Remove what killed writers left (we hold the directory's lock, so nobody else is
+    writing here): temporary files, and stages, after undoing an uncommitted one."""
+    try:
+        names = os.listdir(directory)
+    except OSError:
+        return
+    for name in names:
+        p = directory / name
+        if name.startswith(TEMP_PREFIX):
+            _unlink_quiet(p)
+        elif name.startswith(STAGE_PREFIX) and p.is_dir() and not p.is_symlink():
+            if _stage_committed(p) or _undo(directory, p, None):
+                shutil.rmtree(p, ignore_errors=True)
+
+
+def _stage_committed(stage: Path) -> bool:
+    """A stage holding nothing but its records of replaced files had its commit file renamed."""
+    try:
+        return all(n in (_OLD, _ADDED) for n in os.listdir(stage))
+    except OSError:
+        return True
+
+
+def _undo(out: Path, stage: Path, renamed: list[str] | None) -> bool:
+    """Put back the support files an uncommitted stage replaced; True when all went back.
+    renamed: the names moved into place (None: every name the stage recorded)."""
+    old, added = stage / _OLD, stage / _ADDED
+    if renamed is None:
+        renamed = sorted(set(_listdir(old)) | set(_listdir(added)))
+    ok = True
+    for name in reversed(renamed):
+        try:
+            if os.path.lexists(old / name):
+                os.replace(old / name, out / name)
+            elif os.path.lexists(added / name):
+                _unlink_quiet(out / name)
+        except OSError:
+            ok = False
+    return ok
+
+
+def _listdir(d: Path) -> list[str]:
+    try:
+        return [n for n in os.listdir(d) if _bare(n)]
+    except OSError:
+        return []
+
+
+def _keep_old(path: Path, stage: Path) -> None:
+    """Record what renaming over `path` replaces: a hard link to it (a copy where the
+    file system has no hard links), or a note that the name is new."""
+    if not os.path.lexists(path):
+        (stage / _ADDED).mkdir(exist_ok=True)
+        with _open_new(stage / _ADDED / path.name):
+            pass
+        return
+    (stage / _OLD).mkdir(exist_ok=True)
+    try:
+        os.link(path, stage / _OLD / path.name, follow_symlinks=False)
+    except OSError as e:
+        if e.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV, errno.EMLINK):
+            raise
+        shutil.copy2(path, stage / _OLD / path.name, follow_symlinks=False)
+    _fsync_dir(stage / _OLD)
+
+
+def _same_file_contents(a: Path, b: Path) -> bool:
+    try:
+        if not a.is_file() or a.is_symlink() or a.stat().st_size != b.stat().st_size:
+            return False
+        return a.read_bytes() == b.read_bytes()
+    except OSError:
+        return False
+
+
+def _random_name(prefix: str) -> str:
+    return prefix + secrets.token_hex(4)
+
+
+def _create_temp(directory: Path) -> tuple[Path, BinaryIO]:
+    while True:
+        tmp = directory / _random_name(TEMP_PREFIX)
+        try:
+            return tmp, _open_new(tmp)
+        except FileExistsError:
+            continue
+
+
+def _create_stage(directory: Path) -> Path:
+    while True:
+        stage = directory / _random_name(STAGE_PREFIX)
+        try:
+            os.mkdir(stage, 0o700)
+            return stage
+        except FileExistsError:
+            continue
+
+
+def _open_new(path: Path) -> BinaryIO:
+    """A new file, mode 0o666 before the umask (as any program creates files)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
+    return os.fdopen(fd, "wb")
+
+
+def _write(fh: BinaryIO, data: Data) -> None:
+    if isinstance(data, str):
+        fh.write(data.encode("utf-8"))
+    elif isinstance(data, (bytes, bytearray, memoryview)):
+        fh.write(data)
+    else:
+        data(fh)
+    fh.flush()
+    os.fsync(fh.fileno())
+
+
+def _fsync_dir(directory: Path) -> None:
+    """Make renames in `directory` durable; file systems that cannot fsync a directory
+    are skipped."""
+    try:
+        fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError as e:
+        if e.errno not in (errno.EINVAL, errno.EBADF, errno.EROFS, errno.ENOTSUP, errno.EOPNOTSUPP):
+            raise
+    finally:
+        os.close(fd)
+
+
+def _unlink_quiet(path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def _pause(step: str) -> None:
+    if os.environ.get(PAUSE_ENV) == step:
+        print(f"hypersnn-test: paused at {step}", file=sys.stderr, flush=True)
+        time.sleep(3600)
