@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from . import limits
 from .checkpoint import build_model, save
 from .convert import input_scale
 from .datasets import Dataset, load
@@ -79,6 +80,12 @@ def input_range(x: np.ndarray) -> np.ndarray:
     return np.where(m > 0, m, top).astype(np.float32)
 
 
+# validation_split keeps a class of one sample wholly in the fit part; with two it puts one
+# in each. Every class needs that much, or model selection never sees it (and a training set
+# of one sample per class leaves the validation set empty).
+MIN_SAMPLES_PER_CLASS = 2
+
+
 def validation_split(y: np.ndarray, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(fit indices, validation indices), stratified: `fraction` of every class (at least
     one sample of a class with two or more) goes to validation, drawn by `seed`."""
@@ -98,9 +105,35 @@ def parse_hidden(text: str) -> tuple[int, ...]:
         widths = tuple(int(w) for w in text.split(","))
     except ValueError:
         raise HypersnnError(f"--hidden {text!r}: expected widths separated by commas, e.g. 128 or 64,64") from None
-    if not widths or any(w < 1 for w in widths):
-        raise HypersnnError(f"--hidden {text!r}: every width must be >= 1")
+    _check_hidden(widths)
     return widths
+
+
+def _check_hidden(widths: tuple[int, ...]) -> None:
+    """The bounds a hidden-layer list can be held to before the data set (its input and
+    output widths) is known; check_network tells the rest once it is."""
+    if len(widths) > limits.MAX_HIDDEN_LAYERS:
+        raise HypersnnError(f"--hidden: {len(widths)} hidden layers; at most {limits.MAX_HIDDEN_LAYERS} are supported")
+    what = _hidden_option(widths)
+    if not widths or any(w < 1 for w in widths):
+        raise HypersnnError(f"{what}: every width must be >= 1")
+    if max(widths) > limits.MAX_WIDTH:
+        raise HypersnnError(f"{what}: a layer of {max(widths)} neurons; at most {limits.MAX_WIDTH} are supported")
+
+
+def _hidden_option(widths: tuple[int, ...]) -> str:
+    return "--hidden " + ",".join(map(str, widths))
+
+
+def check_samples(ds: Dataset) -> None:
+    """Refuse a training set with fewer than MIN_SAMPLES_PER_CLASS samples of some class."""
+    counts = np.bincount(ds.y_train, minlength=ds.n_classes)
+    k = int(np.argmin(counts))
+    if counts[k] < MIN_SAMPLES_PER_CLASS:
+        raise HypersnnError(f"{ds.source}: too few samples: need {MIN_SAMPLES_PER_CLASS} training samples of "
+                            f"every class (one to fit on, one to validate on), {MIN_SAMPLES_PER_CLASS * ds.n_classes} "
+                            f"for its {ds.n_classes} classes; class {ds.class_names[k]!r} has {counts[k]} "
+                            f"({len(ds.y_train)} training samples in all)")
 
 
 def train_classifier(data: str | Dataset, out: str, config: str = "snn8-hdc", T: int = 1,
@@ -109,10 +142,12 @@ def train_classifier(data: str | Dataset, out: str, config: str = "snn8-hdc", T:
     """Train a classifier on `data` (a datasets.load spec, or a loaded Dataset) in
     `config` and write the checkpoint to `out`; returns the checkpoint."""
     check_config(config, T)
-    if not hidden or any(int(w) < 1 for w in hidden):
-        raise HypersnnError(f"--hidden {hidden!r}: every width must be >= 1")
-    ds = load(data) if isinstance(data, str) else data
     hidden = tuple(int(w) for w in hidden)
+    _check_hidden(hidden)
+    ds = load(data) if isinstance(data, str) else data
+    # Before anything is built: the weights' size, and a validation split for every class.
+    limits.check_network((ds.n_features, *hidden, ds.n_classes), _hidden_option(hidden))
+    check_samples(ds)
     bits = config_bits(config)
     floating, use_hdc = config == "mlp-fp32", config.endswith("-hdc")
     t0 = time.time()
