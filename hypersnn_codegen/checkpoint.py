@@ -335,19 +335,10 @@ def save(ck: dict, path: str | os.PathLike) -> None:
     atomic_torch_save(ck, path, check=read)  # what we write must load with weights_only=True
 
 
-def atomic_torch_save(obj, path: str | os.PathLike, check=None) -> None:
-    """torch.save into a temporary file beside `path`, optionally check(temp path), then
-    rename into place; on any error the temporary file is removed and `path` untouched."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(obj, fh)
-        if check is not None:
-            check(tmp)
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def atomic_torch_save(obj, path: str | os.PathLike, check=None, what: str | None = None) -> None:
+    """torch.save all-or-nothing (fileio.write_file): into a temporary file beside `path`,
+    optionally check(temporary path), then renamed into place; on any error `path` is
+    untouched, nothing is left behind and an OSError is one line naming `path`."""
+    from .fileio import write_file
+
+    write_file(path, lambda fh: torch.save(obj, fh), what=what, check=check)

@@ -1,7 +1,11 @@
 """The `hypersnn-codegen` command: train -> export -> verify -> evaluate -> report.
 
-Errors a user can cause (a bad file, a bad argument) print one line on stderr and exit 2;
-`verify` exits 1 when the C and the reference disagree anywhere.
+Errors a user can cause (a bad file, a bad argument, an output that cannot be written)
+print one line on stderr and exit 2; `verify` and `mcu` exit 1 when the C and the reference
+disagree anywhere. Ctrl-C prints "interrupted" and exits 130. When the reader of stdout goes
+away (`hypersnn-codegen verify ... | head -1`) the command stops quietly with status 141
+(128 + SIGPIPE, what a shell reports for a program a closed pipe stopped), never 1.
+Every file is written through fileio (all-or-nothing, honouring the umask).
 """
 
 from __future__ import annotations
@@ -12,34 +16,86 @@ import os
 import shlex
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 from . import __version__
 from .errors import HypersnnError
+from .fileio import check_directory, check_file, write_json, write_text
+
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: stdout's reader went away (not 1, which means a mismatch)
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2, as for every other user error
-        raise HypersnnError(f"{self.prog}: {message}")
+        # a subcommand's prog is "hypersnn-codegen verify": main prints the tool's name once
+        command = self.prog.partition(" ")[2]
+        raise HypersnnError(f"{command}: {message}" if command else message)
+
+    def parse_known_args(self, args=None, namespace=None):
+        if args is not None:
+            args = self._join_dash_choices(list(args))
+        return super().parse_known_args(args, namespace)
+
+    def _join_dash_choices(self, args: list[str]) -> list[str]:
+        """'--opt -O2' as '--opt=-O2': argparse takes any value starting with '-' for an
+        option, so an option whose choices start with '-' would accept them only after '='."""
+        out = []
+        i = 0
+        while i < len(args):
+            if args[i] == "--":
+                return out + args[i:]
+            action = self._option_string_actions.get(args[i])
+            if (action is not None and action.nargs is None and action.choices and i + 1 < len(args)
+                    and args[i + 1].startswith("-") and args[i + 1] in action.choices):
+                out.append(f"{args[i]}={args[i + 1]}")
+                i += 2
+                continue
+            out.append(args[i])
+            i += 1
+        return out
+
+    def _get_values(self, action, arg_strings):
+        # argparse removes a '--' from an option's values, so --name=-- arrived as [] ("invalid
+        # --name []"): an option's single value '--' is kept as the value it is
+        if action.option_strings and action.nargs is None and arg_strings == ["--"]:
+            value = self._get_value(action, "--")
+            self._check_value(action, value)
+            return value
+        return super()._get_values(action, arg_strings)
 
 
-def _write_text(path: str, text: str) -> None:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, p)
-    except BaseException:  # a full disk or an interrupt leaves neither half a file nor the temporary
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def _write_text(path: str, text: str, what: str | None = "--out") -> None:
+    write_text(path, text, what)
 
 
-def _write_json(path: str, data: dict) -> None:
-    _write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+def _write_json(path: str, data: dict, what: str | None = "--json") -> None:
+    write_json(path, data, what)
+
+
+MAX_SEED = 2**32 - 1
+MAX_EPISODES = 10**6
+MAX_STEPS = 10**9  # --max-steps, --timesteps, --random-inputs: counts of work, not of memory
+
+
+def _whole(low: int, high: int):
+    """An argparse type: a whole number in low..high, the bound stated in its message (the
+    same bound the command checks later)."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number in {low}..{high}, got {text!r}") from None
+        if not low <= v <= high:
+            raise argparse.ArgumentTypeError(f"expected a whole number in {low}..{high}, got {v}")
+        return v
+
+    parse.__name__ = f"whole number in {low}..{high}"
+    return parse
+
+
+_seed = _whole(0, MAX_SEED)
+_episodes = _whole(1, MAX_EPISODES)
+_steps = _whole(1, MAX_STEPS)
 
 
 def _positive(text: str) -> int:
@@ -56,8 +112,7 @@ def cmd_train(a) -> int:
     from .train import train
 
     out = Path(a.out)
-    if out.exists() and out.is_dir():
-        raise HypersnnError(f"--out {a.out}: is a directory; give a checkpoint file path")
+    check_file(out, "--out")  # before hours of training, not after them
     command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
     from .train import FULL, QUICK
 
@@ -71,8 +126,7 @@ def cmd_train_classifier(a) -> int:
     from .train_classifier import FULL, QUICK, parse_hidden, train_classifier
 
     out = Path(a.out)
-    if out.exists() and out.is_dir():
-        raise HypersnnError(f"--out {a.out}: is a directory; give a checkpoint file path")
+    check_file(out, "--out")  # before hours of training, not after them
     command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
     train_classifier(a.data, str(out), config=a.config, T=a.T, hidden=parse_hidden(a.hidden), seed=a.seed,
                      progress=not a.quiet, command=command, budget=QUICK if a.quick else FULL)
@@ -112,8 +166,10 @@ def cmd_verify(a) -> int:
 def cmd_evaluate(a) -> int:
     from .evaluate import confusion_text, evaluate_model, plot_confusion, table
 
-    if a.plots and Path(a.plots).exists() and not Path(a.plots).is_dir():
-        raise HypersnnError(f"--plots {a.plots}: exists and is not a directory")
+    if a.plots:
+        check_directory(a.plots, "--plots")  # before the run, not after it
+    if a.json:
+        check_file(a.json, "--json")
 
     results = []
     for path in a.models:
@@ -144,6 +200,8 @@ def cmd_evaluate(a) -> int:
 def cmd_report(a) -> int:
     from .report import markdown, public, report
 
+    if a.out:
+        check_file(a.out, "--out")  # before the run, not after it
     result = report(a.models, spike_rate=a.spike_rate, episodes=a.episodes, seed=a.seed,
                     max_steps=a.max_steps, energy_table=a.energy_table)
     if a.format == "json":
@@ -151,7 +209,7 @@ def cmd_report(a) -> int:
     else:
         text = markdown(result, details=not a.summary)
     if a.out:
-        _write_text(a.out, text)
+        _write_text(a.out, text, "--out")
     else:
         sys.stdout.write(text)
     return 0
@@ -163,8 +221,7 @@ def cmd_robustness(a) -> int:
     kinds = parse_kinds(a.noise)
     levels = parse_levels(a.levels) if a.levels else None
     out = Path(a.out)
-    if out.exists() and not out.is_dir():
-        raise HypersnnError(f"--out {a.out}: exists and is not a directory")
+    check_directory(out, "--out")  # before the sweep, not after it
     result = sweep(a.models, kinds, levels, episodes=a.episodes, seed=a.seed, backend=a.backend,
                    max_steps=a.max_steps, progress=not a.quiet, jobs=a.jobs)
     command = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in a.argv)
@@ -178,6 +235,8 @@ def cmd_robustness(a) -> int:
 def cmd_mpc(a) -> int:
     from .mpc import mpc_table, parse_noise, parse_steps, table_text
 
+    if a.json:
+        check_file(a.json, "--json")  # before the run, not after it
     result = mpc_table(a.model, parse_steps(a.steps), parse_noise(a.noise), episodes=a.episodes, seed=a.seed,
                        max_steps=a.max_steps, backend=a.backend, baseline=a.baseline, progress=not a.quiet)
     print(table_text(result), end="")
@@ -232,11 +291,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reuse the DQN teacher stored in FILE by an earlier run with the same task, "
                         "seed and --timesteps, or store this run's teacher there")
     t.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
-    t.add_argument("--seed", type=_positive, default=0, help="seed for everything (default 0)")
-    t.add_argument("--timesteps", type=_positive, default=None,
+    t.add_argument("--seed", type=_seed, default=0, help="seed for everything (default 0)")
+    t.add_argument("--timesteps", type=_steps, default=None,
                    help="DQN teacher budget in environment steps (default: the task's; "
                         "training stops early once the teacher is solved)")
-    t.add_argument("--T", type=int, default=1, help="SNN time steps (default 1)")
+    t.add_argument("--T", type=_whole(1, 64), default=1, help="SNN time steps (default 1)")
     t.add_argument("--quick", action="store_true",
                    help="smoke-test budget (a few short rounds and episodes) to check the pipeline; "
                         "not for real models")
@@ -255,10 +314,10 @@ def build_parser() -> argparse.ArgumentParser:
     tc.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
     tc.add_argument("--config", default="snn8-hdc",
                     help="mlp-fp32, snn32, snn8, snn32-hdc or snn8-hdc (default snn8-hdc)")
-    tc.add_argument("--T", type=int, default=1, help="SNN time steps (default 1; the paper uses 1..2)")
+    tc.add_argument("--T", type=_whole(1, 64), default=1, help="SNN time steps (default 1; the paper uses 1..2)")
     tc.add_argument("--hidden", default="128", metavar="N,...",
                     help="hidden layer widths, e.g. 128 or 256,128 (default 128)")
-    tc.add_argument("--seed", type=_positive, default=0,
+    tc.add_argument("--seed", type=_seed, default=0,
                     help="seed for the weights and the validation split (default 0)")
     tc.add_argument("--quick", action="store_true", help="smoke-test budget; not for real models")
     tc.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -278,9 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "--backend c) for N episodes from distinct seeded initial states "
                                     "(episode k: reset(seed=S+k)) and print one table.")
     ev.add_argument("models", nargs="+", metavar="MODEL", help="checkpoints (.pt)")
-    ev.add_argument("--episodes", type=_positive, default=100, help="episodes per model (default 100)")
-    ev.add_argument("--seed", type=_positive, default=0, help="seed of the first episode (default 0)")
-    ev.add_argument("--max-steps", type=_positive, default=None,
+    ev.add_argument("--episodes", type=_episodes, default=100, help="episodes per model (default 100)")
+    ev.add_argument("--seed", type=_seed, default=0, help="seed of the first episode (default 0)")
+    ev.add_argument("--max-steps", type=_steps, default=None,
                     help="episode step cap (default: the paper's cap for the task, e.g. CartPole 2000)")
     ev.add_argument("--backend", choices=("reference", "c"), default="reference",
                     help="who acts: the Python reference (default) or the exported C compiled with gcc")
@@ -299,12 +358,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    "with the Python reference at every step; then compare on random and "
                                    "edge-value observations. Exit 1 on any mismatch.")
     v.add_argument("model", help="checkpoint (.pt)")
-    v.add_argument("--episodes", type=_positive, default=100, help="closed-loop episodes (default 100)")
-    v.add_argument("--max-steps", type=_positive, default=None,
+    v.add_argument("--episodes", type=_whole(0, MAX_EPISODES), default=100,
+                   help="closed-loop episodes (default 100)")
+    v.add_argument("--max-steps", type=_steps, default=None,
                    help="episode step cap (default: the paper's cap for the task, e.g. CartPole 2000)")
-    v.add_argument("--seed", type=_positive, default=0,
+    v.add_argument("--seed", type=_seed, default=0,
                    help="first episode seed and random-input seed (default 0)")
-    v.add_argument("--random-inputs", type=_positive, default=100_000,
+    v.add_argument("--random-inputs", type=_whole(0, MAX_STEPS), default=100_000,
                    help="random observations to compare (default 100000)")
     v.add_argument("--sanitize", action="store_true",
                    help="build the C with AddressSanitizer and UndefinedBehaviorSanitizer (float-cast-overflow "
@@ -329,10 +389,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--spike-rate", choices=("worst", "measured"), default="worst",
                    help="worst: every neuron fires at every step (the paper's count, default); measured: "
                         "the activity observed over --episodes reference episodes, beside the worst case")
-    r.add_argument("--episodes", type=_positive, default=100,
+    r.add_argument("--episodes", type=_episodes, default=100,
                    help="episodes for --spike-rate measured (default 100)")
-    r.add_argument("--seed", type=_positive, default=0, help="seed of the first measured episode (default 0)")
-    r.add_argument("--max-steps", type=_positive, default=None,
+    r.add_argument("--seed", type=_seed, default=0, help="seed of the first measured episode (default 0)")
+    r.add_argument("--max-steps", type=_steps, default=None,
                    help="episode step cap for measuring (default: the paper's cap for the task)")
     r.add_argument("--energy-table", default=None, metavar="FILE",
                    help="JSON energy table (pJ per operation kind, with its source) instead of the "
@@ -350,14 +410,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="comma-separated kinds: gaussian, uniform, poisson, jitter (default: all four)")
     rb.add_argument("--levels", default=None, metavar="SPEC",
                     help="levels k: 0,0.04,0.08 or start:stop:step (default: the paper's levels for the task)")
-    rb.add_argument("--episodes", type=_positive, default=100, help="episodes per level (default 100)")
-    rb.add_argument("--seed", type=_positive, default=0, help="first episode seed and noise seed (default 0)")
-    rb.add_argument("--max-steps", type=_positive, default=None,
+    rb.add_argument("--episodes", type=_episodes, default=100, help="episodes per level (default 100)")
+    rb.add_argument("--seed", type=_seed, default=0, help="first episode seed and noise seed (default 0)")
+    rb.add_argument("--max-steps", type=_steps, default=None,
                     help="episode step cap (default: the paper's cap for the task)")
     rb.add_argument("--backend", choices=("reference", "c"), default="reference",
                     help="who acts: the Python reference (default) or the exported C compiled with gcc")
     rb.add_argument("--out", default="robustness", metavar="DIR", help="output directory (default robustness/)")
-    rb.add_argument("--jobs", type=_positive, default=None,
+    rb.add_argument("--jobs", type=_whole(1, 1024), default=None,
                     help="worker processes (default: one per CPU); results do not depend on it")
     rb.add_argument("--quiet", action="store_true", help="no progress bar")
     rb.set_defaults(func=cmd_robustness)
@@ -367,11 +427,13 @@ def build_parser() -> argparse.ArgumentParser:
                                     "a copy of the environment l steps ahead from the noisy observation, and "
                                     "flipped if the rollout fails. Prints Table 6 with the energy per step.")
     mp.add_argument("model", help="CartPole checkpoint (.pt)")
-    mp.add_argument("--steps", default="1..8", help="look-aheads l: 1..8 or 1,2,4 (default 1..8)")
+    mp.add_argument("--steps", default="0..8",
+                    help="look-aheads l in 0..64: 0..8 or 1,2,4; l = 0 is the policy alone, without MPC "
+                         "(default 0..8)")
     mp.add_argument("--noise", default="gaussian:0.08", help="KIND:LEVEL (default gaussian:0.08)")
-    mp.add_argument("--episodes", type=_positive, default=100, help="episodes per look-ahead (default 100)")
-    mp.add_argument("--seed", type=_positive, default=0, help="first episode seed and noise seed (default 0)")
-    mp.add_argument("--max-steps", type=_positive, default=2000, help="episode cap (default 2000, the paper's)")
+    mp.add_argument("--episodes", type=_episodes, default=100, help="episodes per look-ahead (default 100)")
+    mp.add_argument("--seed", type=_seed, default=0, help="first episode seed and noise seed (default 0)")
+    mp.add_argument("--max-steps", type=_steps, default=2000, help="episode cap (default 2000, the paper's)")
     mp.add_argument("--backend", choices=("reference", "c"), default="reference")
     mp.add_argument("--baseline", default=None, metavar="MODEL",
                     help="the mlp-fp32 checkpoint to compare energy with (default: an FP32 network of the "
@@ -382,9 +444,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     mc = sub.add_parser("mcu", help="build the C for Cortex-M/AVR, run it emulated, check it bit-exact, measure it",
                         description="Build a test firmware around each MODEL's exported header for each target, "
-                                    "run it under QEMU with semihosting, compare every action and trace value "
+                                    "run it emulated (QEMU; simavr for AVR), compare every action and trace value "
                                     "with the reference, and measure flash, static RAM, stack and instructions "
-                                    "per action. Exit 1 on any mismatch.")
+                                    "per action (CPU cycles on AVR). Exit 1 on any mismatch.")
     mc.add_argument("models", nargs="+", metavar="MODEL", help="checkpoints (.pt)")
     mc.add_argument("--target", default="cortex-m0plus,cortex-m4f",
                     help="comma-separated: cortex-m0plus, cortex-m3, cortex-m4f, avr (ATmega2560 under simavr; "
@@ -409,7 +471,18 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help()
             return 2
         args.argv = argv
-        return args.func(args)
+        status = args.func(args)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handlers, not at exit
+        return status
+    except BrokenPipeError:
+        # Python's recipe (docs.python.org/3/library/signal.html, "Note on SIGPIPE"): point
+        # stdout at devnull so that the interpreter's last flush cannot fail again
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):  # stdout is not a file (captured in tests)
+            pass
+        return EXIT_BROKEN_PIPE
     except HypersnnError as e:
         # one line whatever the message holds (a file name may contain a newline)
         message = str(e).replace("\r", "\\r").replace("\n", "\\n")

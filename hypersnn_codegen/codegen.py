@@ -322,25 +322,13 @@ def render_shim(model: IntegerModel | FloatModel, name: str) -> str:
 
 
 def write_files(files: dict[str, str], out_dir: str | os.PathLike) -> list[Path]:
-    """Write every file or none: stage in a temporary directory beside out_dir, then move
-    each file into place with an atomic rename."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise HypersnnError(f"--out {out_dir}: exists and is not a directory")
-    parent = out.parent if str(out.parent) else Path(".")
-    parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    try:
-        for fname, text in files.items():
-            (stage / fname).write_text(text)
-        out.mkdir(exist_ok=True)
-        written = []
-        for fname in files:
-            os.replace(stage / fname, out / fname)
-            written.append(out / fname)
-        return written
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+    """Write the exported set into out_dir all-or-nothing (fileio.write_set): NAME.h is the
+    commit file, renamed after the runtime header it includes, so a new NAME.h is never
+    without its runtime."""
+    from .fileio import write_set
+
+    models = [f for f in files if f != RUNTIME_HEADER]
+    return write_set(files, out_dir, commit=models[-1] if models else RUNTIME_HEADER)
 
 
 def export(model_path: str | os.PathLike, out_dir: str | os.PathLike, name: str | None = None) -> list[Path]:

@@ -111,7 +111,7 @@ def plot_confusion(result: dict, path: str | Path, command: str = "") -> None:
 
     import textwrap
 
-    from .robustness import _atomic
+    from .fileio import write_file
 
     m = np.asarray(result["confusion"])
     names = result["class_names"]
@@ -136,8 +136,10 @@ def plot_confusion(result: dict, path: str | Path, command: str = "") -> None:
     fig.tight_layout(rect=(0, 0.03 * len(lines), 1, 1))
     if lines:
         fig.text(0.01, 0.005, "\n".join(lines), fontsize=6, family="monospace", va="bottom")
-    _atomic(Path(path), lambda fh: fig.savefig(fh, format="png", dpi=120), binary=True)
-    plt.close(fig)
+    try:
+        write_file(path, lambda fh: fig.savefig(fh, format="png", dpi=120), what="--plots")
+    finally:
+        plt.close(fig)
 
 
 def evaluate_model(path: str, episodes: int = 100, seed: int = 0, max_steps: int | None = None,

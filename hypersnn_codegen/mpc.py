@@ -22,18 +22,25 @@ from .noise import add_noise, check_kind, noise_rng, sample
 PAPER_TABLE6 = {1: 182.85, 2: 190.47, 3: 209.34, 4: 225.68, 5: 254.78, 6: 471.66, 7: 780.94, 8: 1282.14}
 
 
+MAX_LOOKAHEAD = 64
+
+
 def parse_steps(spec: str) -> list[int]:
-    """'1..8', '1,2,4' or '3'."""
+    """'0..8', '1,2,4' or '3': look-aheads in 0..MAX_LOOKAHEAD (0: the policy alone),
+    checked before a range is made into a list."""
     try:
         if ".." in spec:
             a, b = (int(x) for x in spec.split(".."))
-            steps = list(range(a, b + 1))
+            bounds = [a, b]
         else:
-            steps = [int(x) for x in spec.split(",") if x.strip()]
+            bounds = [int(x) for x in spec.split(",") if x.strip()]
     except ValueError:
-        raise HypersnnError(f"--steps {spec!r}: expected a range like 1..8 or a list like 1,2,4") from None
-    if not steps or any(s < 0 or s > 64 for s in steps):
-        raise HypersnnError(f"--steps {spec!r}: expected look-aheads in 0..64")
+        raise HypersnnError(f"--steps {spec!r}: expected a range like 0..8 or a list like 1,2,4") from None
+    if not bounds or any(s < 0 or s > MAX_LOOKAHEAD for s in bounds):
+        raise HypersnnError(f"--steps {spec!r}: expected look-aheads in 0..{MAX_LOOKAHEAD}")
+    steps = list(range(bounds[0], bounds[1] + 1)) if ".." in spec else bounds
+    if not steps:
+        raise HypersnnError(f"--steps {spec!r}: the range is empty (give A..B with A <= B)")
     return steps
 
 
@@ -156,7 +163,8 @@ def table_text(result: dict) -> str:
              "|---|---|---|---|---|---|"]
     for r in result["rows"]:
         paper = "-" if r["paper_reward"] is None else f"{r['paper_reward']:.2f}"
-        lines.append(f"| {r['lookahead']} | {r['reward_mean']:.2f} +- {r['reward_std']:.2f} | {paper} | "
+        l = f"{r['lookahead']} (no MPC)" if r["lookahead"] == 0 else str(r["lookahead"])
+        lines.append(f"| {l} | {r['reward_mean']:.2f} +- {r['reward_std']:.2f} | {paper} | "
                      f"{r['inferences_per_step']} | {r['energy_per_step_pj']:.6g} pJ | "
                      f"{100 * r['energy_vs_mlp']:.1f}% |")
     lines.append("")

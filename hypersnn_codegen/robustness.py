@@ -15,7 +15,7 @@ import io
 import json
 import math
 import os
-import tempfile
+import signal
 import textwrap
 import time
 from pathlib import Path
@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import HypersnnError
+from .fileio import write_file, write_set
 from .noise import KINDS, LABELS, add_noise, check_kind, noise_rng, sample
 
 SCHEMA = "hypersnn-codegen/robustness/1"
@@ -31,8 +32,12 @@ CONFIG_NAMES = {"mlp-fp32": "MLP (baseline, FP32)", "snn32": "32-bit input + 32-
                 "snn8-hdc": "8-bit input + 8-bit SNN + HDC"}
 
 
+MAX_LEVELS = 1000  # noise levels of one sweep (the paper's figures have 10 to 20)
+
+
 def parse_levels(spec: str) -> list[float]:
-    """'0,0.04,0.08' or 'start:stop:step' (stop included)."""
+    """'0,0.04,0.08' or 'start:stop:step' (stop included); at most MAX_LEVELS levels,
+    counted before any list is made."""
     text = spec.strip()
     try:
         if ":" in text:
@@ -40,16 +45,23 @@ def parse_levels(spec: str) -> list[float]:
             if len(parts) != 3:
                 raise ValueError
             start, stop, step = parts
+            if not all(math.isfinite(v) for v in parts):
+                raise HypersnnError(f"--levels {spec!r}: expected finite levels >= 0")
             if step <= 0 or stop < start:
                 raise HypersnnError(f"--levels {spec!r}: start:stop:step needs step > 0 and stop >= start")
-            n = int(math.floor((stop - start) / step + 1e-9)) + 1
-            levels = [round(start + i * step, 10) for i in range(n)]
+            n = (stop - start) / step + 1e-9  # finite or inf (a huge span over a tiny step)
+            if not n < MAX_LEVELS:
+                raise HypersnnError(f"--levels {spec!r}: more than {MAX_LEVELS} levels; at most "
+                                    f"{MAX_LEVELS} are supported")
+            levels = [round(start + i * step, 10) for i in range(int(math.floor(n)) + 1)]
         else:
             levels = [float(p) for p in text.split(",") if p.strip()]
     except ValueError:
         raise HypersnnError(f"--levels {spec!r}: expected numbers like 0,0.04,0.08 or 0:0.09:0.01") from None
     if not levels or any(not math.isfinite(v) or v < 0 for v in levels):
         raise HypersnnError(f"--levels {spec!r}: expected finite levels >= 0")
+    if len(levels) > MAX_LEVELS:
+        raise HypersnnError(f"--levels: {len(levels)} levels; at most {MAX_LEVELS} are supported")
     return levels
 
 
@@ -63,6 +75,14 @@ def parse_kinds(spec: str) -> list[str]:
 def model_label(ck: dict) -> str:
     name = CONFIG_NAMES.get(ck["config"], ck["config"])
     return name if ck["config"] == "mlp-fp32" else f"{name} (T = {ck['T']})"
+
+
+def line_label(cell: dict) -> str:
+    """A plot line's legend: the model's file name, then its configuration and T, so two
+    models of one configuration are told apart."""
+    config = CONFIG_NAMES.get(cell["config"], cell["config"])
+    t = "" if cell["config"] == "mlp-fp32" else f", T = {cell['T']}"
+    return f"{Path(cell['model']).name} ({config}{t})"
 
 
 def _policy(model, path: str, backend: str):
@@ -108,9 +128,57 @@ def _run_job(job: dict, progress_queue=None) -> list[dict]:
     return {"cells": out, "run_time_s": wall, "steps": steps, "model": str(path)}
 
 
-def _job_worker(args):
-    job, queue = args
-    return _run_job(job, queue)
+_worker_progress = None  # in a worker process: the queue its finished episodes are counted on
+
+
+def _init_worker(progress_queue) -> None:
+    """Pool initializer: Ctrl-C is the parent's to handle (it terminates the pool), so a
+    worker prints no traceback of its own."""
+    global _worker_progress
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _worker_progress = progress_queue
+
+
+def _job_worker(job):
+    return _run_job(job, _worker_progress)
+
+
+def _run_pool(work: list[dict], jobs: int, bar) -> list[dict]:
+    """The jobs on a spawn Pool. Ctrl-C (SIGINT to the whole process group) reaches only
+    the parent: the workers are started while the parent ignores SIGINT, so they are born
+    ignoring it (an ignored signal stays ignored across exec, and Python then installs no
+    KeyboardInterrupt handler; the initializer says it again), and the parent terminates
+    them on any exception, KeyboardInterrupt included."""
+    import multiprocessing as mp
+    import queue as queue_mod
+
+    ctx = mp.get_context("spawn")  # no fork of a process that may hold threads
+    progress_queue = ctx.Queue()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        pool = ctx.Pool(jobs, initializer=_init_worker, initargs=(progress_queue,))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    try:
+        pending = pool.map_async(_job_worker, work, chunksize=1)
+        while not pending.ready():
+            try:
+                bar.update(progress_queue.get(timeout=0.2))
+            except queue_mod.Empty:
+                pass
+        parts = pending.get()
+        while True:
+            try:
+                bar.update(progress_queue.get_nowait())
+            except queue_mod.Empty:
+                break
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+    return parts
 
 
 def sweep(paths: list[str], kinds: list[str], levels: list[float] | None = None, episodes: int = 100,
@@ -151,24 +219,7 @@ def sweep(paths: list[str], kinds: list[str], levels: list[float] | None = None,
             for p in parts:
                 bar.update(sum(len(c["rewards"]) for c in p["cells"]))
         else:
-            import multiprocessing as mp
-            import queue as queue_mod
-
-            ctx = mp.get_context("spawn")  # no fork of a process that may hold threads
-            with ctx.Manager() as manager, ctx.Pool(jobs) as pool:
-                q = manager.Queue()
-                pending = pool.map_async(_job_worker, [(j, q) for j in work], chunksize=1)
-                while not pending.ready():
-                    try:
-                        bar.update(q.get(timeout=0.2))
-                    except queue_mod.Empty:
-                        pass
-                parts = pending.get()
-                while True:
-                    try:
-                        bar.update(q.get_nowait())
-                    except queue_mod.Empty:
-                        break
+            parts = _run_pool(work, jobs, bar)
     finally:
         bar.close()
     results, timing = [], {}
@@ -231,14 +282,19 @@ def csv_text(result: dict) -> str:
 
 
 def plot(result: dict, out_dir: Path, command: str = "") -> list[Path]:
-    """One PNG per task and noise kind: mean reward against level, a band of +- one
-    standard deviation (clipped to the rewards seen), one line per model."""
+    """Write the figures of `figures` into out_dir, each atomically."""
+    return [write_file(Path(out_dir) / name, png, what="--out") for name, png in figures(result, command).items()]
+
+
+def figures(result: dict, command: str = "") -> dict[str, bytes]:
+    """{TASK-KIND.png: PNG bytes}, one per task and noise kind: mean reward against level,
+    a band of +- one standard deviation (clipped to the rewards seen), one line per model."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    written = []
+    pngs = {}
     tasks = list(dict.fromkeys(r["task"] for r in result["results"]))
     for task in tasks:
         for kind in dict.fromkeys(r["noise"] for r in result["results"] if r["task"] == task):
@@ -252,7 +308,7 @@ def plot(result: dict, out_dir: Path, command: str = "") -> list[Path]:
                 lo = np.maximum(y - s, [r["reward_min"] for r in mr])  # the band never leaves the
                 hi = np.minimum(y + s, [r["reward_max"] for r in mr])  # rewards actually seen
                 style = dict(linestyle="--", color="black") if mr[0]["config"] == "mlp-fp32" else {}
-                (line,) = ax.plot(x, y, marker="o", markersize=3, label=mr[0]["label"], **style)
+                (line,) = ax.plot(x, y, marker="o", markersize=3, label=line_label(mr[0]), **style)
                 ax.fill_between(x, lo, hi, alpha=0.12, color=line.get_color())
             ax.set_xlabel(f"noise level k ({kind})")
             ax.set_ylabel(f"mean reward ({len(rs[0]['rewards'])} episodes)")
@@ -263,33 +319,58 @@ def plot(result: dict, out_dir: Path, command: str = "") -> list[Path]:
             if lines:  # the figure names the command that produced it
                 fig.text(0.01, 0.005, "\n".join(lines), fontsize=5, color="gray", ha="left", va="bottom")
             fig.tight_layout(rect=(0, 0.012 + 0.018 * len(lines), 1, 1))
-            path = out_dir / f"{task}-{kind}.png"
-            _atomic(path, lambda fh: fig.savefig(fh, format="png"), binary=True)
+            png = io.BytesIO()
+            fig.savefig(png, format="png")
             plt.close(fig)
-            written.append(path)
-    return written
+            pngs[f"{task}-{kind}.png"] = png.getvalue()
+    return pngs
 
 
-def _atomic(path: Path, write, binary: bool = False) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+MAX_RESULTS_BYTES = 64 << 20  # a previous results.json read for its plot names (larger: none removed)
+
+
+def previous_plots(out_dir: Path) -> list[str]:
+    """The PNG names the robustness run that wrote out_dir/results.json drew there: its
+    "plots" list (older files: one TASK-KIND.png per task and noise of its results).
+    Only bare *.png names; nothing when the file is not a robustness results.json we can
+    read, so files we did not write are never named."""
+    p = Path(out_dir) / "results.json"
     try:
-        with os.fdopen(fd, "wb" if binary else "w") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        if p.is_symlink() or not p.is_file() or p.stat().st_size > MAX_RESULTS_BYTES:
+            return []
+        data = json.loads(p.read_bytes())
+    except (OSError, ValueError, RecursionError):
+        return []
+    if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+        return []
+    names = data.get("plots")
+    if names is None and isinstance(data.get("results"), list):
+        names = [f"{r.get('task')}-{r.get('noise')}.png" for r in data["results"] if isinstance(r, dict)]
+    if not isinstance(names, list):
+        return []
+    return [n for n in dict.fromkeys(names) if isinstance(n, str) and n.endswith(".png")
+            and "/" not in n and "\0" not in n and not n.startswith(".")]
 
 
 def write_outputs(result: dict, out_dir: str | os.PathLike, command: str = "") -> list[Path]:
+    """results.json, results.csv and the plots as one set (fileio.write_set, results.json
+    renamed last); then the plots a previous run in out_dir drew and this one did not are
+    removed (previous_plots), so the directory shows this sweep alone."""
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise HypersnnError(f"--out {out_dir}: exists and is not a directory")
-    data = dict(result, summary=summary(result), command=command)
-    _atomic(out / "results.json", lambda fh: fh.write(json.dumps(data, indent=2, sort_keys=True) + "\n"))
-    _atomic(out / "results.csv", lambda fh: fh.write(csv_text(result)))
-    return [out / "results.json", out / "results.csv", *plot(result, out, command)]
+    stale = previous_plots(out) if os.path.isdir(out) else []
+    pngs = figures(result, command)
+    data = dict(result, summary=summary(result), command=command, plots=list(pngs))
+    files = {"results.csv": csv_text(result), **pngs,
+             "results.json": json.dumps(data, indent=2, sort_keys=True) + "\n"}
+    write_set(files, out, commit="results.json")
+    for name in stale:
+        p = out / name
+        if name not in files and os.path.isfile(p) and not os.path.islink(p):
+            try:
+                p.unlink()
+            except OSError:  # the new results are in place; a stale plot that stays is no error
+                pass
+    return [out / "results.json", out / "results.csv", *(out / n for n in pngs)]
 
 
 def summary_table(result: dict) -> str:
