@@ -148,3 +148,66 @@ def test_train_and_evaluate_bad_arguments(tmp_path, args, needle):
     if args[0] == "train":
         args += ["--out", str(out / "m.pt")]
     _assert_user_error(run_cli(*args), out, needle)
+
+
+# ----------------------------------------------------------------------- parser messages (issue 17, item 13)
+
+def _main_error(capsys, *args):
+    from hypersnn_codegen.cli import main
+
+    rc = main([str(a) for a in args])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, (rc, err)
+    assert err.count("hypersnn-codegen") == 1, err  # the tool's name once, not "...: error: hypersnn-codegen verify: "
+    return err.strip()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["verify", "m.pt", "--episodes", "-3"], "verify: argument --episodes: expected a whole number in 0..1000000, got -3"),
+    (["evaluate", "m.pt", "--episodes", "0"], "evaluate: argument --episodes: expected a whole number in 1..1000000, got 0"),
+    (["robustness", "m.pt", "--episodes", "0"], "robustness: argument --episodes: expected a whole number in 1..1000000"),
+    (["mpc", "m.pt", "--episodes", "0"], "mpc: argument --episodes: expected a whole number in 1..1000000"),
+    (["report", "m.pt", "--episodes", "0"], "report: argument --episodes: expected a whole number in 1..1000000"),
+    (["evaluate", "m.pt", "--max-steps", "0"], "argument --max-steps: expected a whole number in 1..1000000000"),
+    (["verify", "m.pt", "--max-steps", "0"], "argument --max-steps: expected a whole number in 1..1000000000"),
+    (["evaluate", "m.pt", "--seed", "-1"], "argument --seed: expected a whole number in 0..4294967295, got -1"),
+    (["verify", "m.pt", "--random-inputs", "many"], "argument --random-inputs: expected a whole number in 0..1000000000, "
+                                                   "got 'many'"),
+    (["train", "--env", "CartPole-v1", "--out", "x.pt", "--T", "0"], "train: argument --T: expected a whole number in 1..64"),
+    (["train-classifier", "--data", "digits", "--out", "x.pt", "--T", "65"], "argument --T: expected a whole number in 1..64"),
+    (["train", "--env", "CartPole-v1", "--out", "x.pt", "--timesteps", "0"], "argument --timesteps: expected a whole number "
+                                                                           "in 1..1000000000"),
+    (["robustness", "m.pt", "--jobs", "0"], "robustness: argument --jobs: expected a whole number in 1..1024, got 0"),
+    (["verify"], "verify: the following arguments are required: model"),
+    (["bogus"], "error: argument COMMAND: invalid choice: 'bogus'"),
+])
+def test_parser_errors_name_the_subcommand_once_and_state_the_bound(capsys, args, message):
+    err = _main_error(capsys, *args)
+    assert message in err, err
+    assert err.startswith("hypersnn-codegen: error: ")
+
+
+def test_bounds_of_the_options_are_the_commands_bounds(example_model_path):
+    """What the option type refuses is what the command refuses: episodes 0 for evaluate,
+    and accepts: episodes 0 for verify (closed loop skipped)."""
+    from hypersnn_codegen.cli import build_parser
+    from hypersnn_codegen.errors import HypersnnError
+    from hypersnn_codegen.evaluate import evaluate_model
+
+    with pytest.raises(HypersnnError, match=">= 1"):
+        evaluate_model(str(example_model_path), episodes=0)
+    assert build_parser().parse_args(["evaluate", "m.pt", "--episodes", "1"]).episodes == 1
+    assert build_parser().parse_args(["verify", "m.pt", "--episodes", "0"]).episodes == 0
+
+
+def test_an_option_value_starting_with_a_dash(tmp_path, capsys, example_model_path):
+    """--opt -O2 (argparse alone wants --opt=-O2), and --name=-- is refused as what it is."""
+    from hypersnn_codegen.cli import build_parser
+
+    assert build_parser().parse_args(["mcu", "m.pt", "--opt", "-O2"]).opt == "-O2"
+    assert build_parser().parse_args(["mcu", "m.pt", "--opt=-O2"]).opt == "-O2"
+    assert build_parser().parse_args(["mcu", "m.pt", "--opt", "-Os", "--seed", "3"]).seed == 3
+    assert "argument --opt" in _main_error(capsys, "mcu", "m.pt", "--opt", "-O3")
+    err = _main_error(capsys, "export", example_model_path, "--out", tmp_path / "c", "--name=--")
+    assert "invalid --name '--': a model name must be a C identifier" in err, err
+    assert not (tmp_path / "c").exists()
