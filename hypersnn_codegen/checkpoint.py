@@ -35,17 +35,24 @@ are accepted when their values convert exactly.
 
 from __future__ import annotations
 
+import io
+import math
 import os
 import pickle
+import re
 import reprlib
+import stat
 import tempfile
 import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from .errors import HypersnnError
+from .limits import (MAX_CHECKPOINT_BYTES, MAX_CONTAINER_ITEMS, MAX_NESTING, MAX_PARAMETERS, MAX_STRING,
+                     MAX_TENSOR_ELEMENTS, check_network)
 from .layers import INT64_MAX, FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear
 from .reference import FloatModel, IntegerModel
 
@@ -129,31 +136,208 @@ class _Fields:
 
 
 def read(path: str | os.PathLike) -> dict:
-    """Read and validate a checkpoint; every problem is a one-line HypersnnError."""
-    p = Path(path)
-    if not p.exists():
-        raise HypersnnError(f"{path}: no such file")
-    if p.is_dir():
-        raise HypersnnError(f"{path}: is a directory, not a checkpoint file")
-    if p.stat().st_size == 0:
-        raise HypersnnError(f"{path}: file is empty, not a checkpoint")
+    """Read and validate a checkpoint; every problem is a one-line HypersnnError.
+
+    The file is hostile until proven otherwise, so the checks come in the order that keeps
+    the work bounded: a regular file of at most MAX_CHECKPOINT_BYTES, read once; a zip
+    archive of uncompressed records (as torch.save writes them: a compressed record could
+    inflate to gigabytes inside torch's reader); `torch.load(weights_only=True)`, which
+    builds tensors and plain data only and never runs code; then a walk of what was loaded
+    that bounds nesting, entries, strings and tensor elements (counting a tensor or list
+    shared through the pickle memo once per reference, as every later step would see it)
+    before any of it is converted or computed with; then the format's own rules."""
+    data = _read_regular_file(path)
+    _check_archive(data, path)
     try:
         with warnings.catch_warnings():  # torch warns about odd pickle protocols in garbage
             warnings.simplefilter("ignore")
-            obj = torch.load(p, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError:
-        raise HypersnnError(f"{path}: refused: the file holds Python objects other than tensors "
-                            "and plain data (it was not written by hypersnn-codegen, and loading "
-                            "it would run code)") from None
-    except Exception as e:  # noqa: BLE001 - garbage bytes make the unpickler fail in any way
-        # (EOFError, BadZipFile, IndexError, KeyError, ...); all mean the same to the user
+            obj = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        text = str(e)
+        if "global" in text.lower():  # the unpickler met a class or function it would have to import
+            raise HypersnnError(f"{path}: refused: the file holds Python objects other than tensors "
+                                "and plain data (it was not written by hypersnn-codegen, and loading "
+                                "it would run code)") from None
+        # anything else is a broken pickle: say what torch's restricted unpickler reported
+        detail = next((l.strip() for l in text.splitlines()
+                       if l.strip() and "WeightsUnpickler" not in l and "Weights only" not in l
+                       and "documentation" not in l and "arbitrary code" not in l), "")
+        raise HypersnnError(f"{path}: not a readable checkpoint (malformed pickle data"
+                            f"{': ' + detail[:80] if detail else ''})") from None
+    except MemoryError:
+        raise HypersnnError(f"{path}: not a readable checkpoint (out of memory while loading it)") from None
+    except Exception as e:  # noqa: BLE001 - a broken archive makes the reader fail in any way
+        # (EOFError, RuntimeError, IndexError, KeyError, ...); all mean the same to the user
         first = str(e).strip().splitlines()[0] if str(e).strip() else ""
         raise HypersnnError(f"{path}: not a readable checkpoint ({type(e).__name__}"
                             f"{': ' + first[:120] if first else ''})") from None
+    del data
+    _check_structure(obj, str(path))
     with warnings.catch_warnings(), np.errstate(all="ignore"):  # the one line is the whole answer
         warnings.simplefilter("ignore")
         validate(obj, str(path))
     return obj
+
+
+def _read_regular_file(path: str | os.PathLike) -> bytes:
+    """The bytes of a regular file of at most MAX_CHECKPOINT_BYTES. Opened without blocking
+    (a FIFO would block an ordinary open) and checked on the open descriptor, so what was
+    checked is what is read."""
+    p = Path(path)
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except FileNotFoundError:
+        raise HypersnnError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise HypersnnError(f"{path}: is a directory, not a checkpoint file") from None
+    except OSError as e:
+        raise HypersnnError(f"{path}: cannot be opened ({e.strerror or type(e).__name__})") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise HypersnnError(f"{path}: is a directory, not a checkpoint file")
+        if not stat.S_ISREG(st.st_mode):
+            raise HypersnnError(f"{path}: is not a regular file (a device, FIFO or socket), not a checkpoint")
+        if st.st_size == 0:
+            raise HypersnnError(f"{path}: file is empty, not a checkpoint")
+        if st.st_size > MAX_CHECKPOINT_BYTES:
+            raise HypersnnError(f"{path}: {st.st_size} bytes; a checkpoint may have at most "
+                                f"{MAX_CHECKPOINT_BYTES} (a microcontroller model is far smaller)")
+        chunks, left = [], st.st_size
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+        return b"".join(chunks)
+    except OSError as e:
+        raise HypersnnError(f"{path}: cannot be read ({e.strerror or type(e).__name__})") from None
+    finally:
+        os.close(fd)
+
+
+MAX_ARCHIVE_RECORDS = 4 * MAX_CONTAINER_ITEMS  # a checkpoint has one record per tensor, and a few more
+
+
+def _check_archive(data: bytes, path) -> None:
+    """A zip archive whose records are stored, not compressed, as torch.save writes them.
+    Only the archive's directory is read here."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            records = z.infolist()
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, ValueError, EOFError, OSError) as e:
+        raise HypersnnError(f"{path}: not a readable checkpoint (not a zip archive as torch.save "
+                            f"writes: {type(e).__name__})") from None
+    if len(records) > MAX_ARCHIVE_RECORDS:
+        raise HypersnnError(f"{path}: not a readable checkpoint ({len(records)} records in the archive; "
+                            f"at most {MAX_ARCHIVE_RECORDS})")
+    for r in records:
+        if r.compress_type != zipfile.ZIP_STORED:
+            raise HypersnnError(f"{path}: refused: archive record {_short(r.filename)} is compressed; "
+                                "torch.save stores records uncompressed (a compressed record may "
+                                "inflate far beyond the file)")
+        if r.file_size > len(data):
+            raise HypersnnError(f"{path}: not a readable checkpoint (record {_short(r.filename)} declares "
+                                f"{r.file_size} bytes, more than the file has)")
+
+
+MAX_NODES = 100_000  # containers, tensors and scalars visited, shared ones once per reference
+MAX_TOTAL_ELEMENTS = 3 * MAX_PARAMETERS  # float and integer parameters, and the HDC labels
+_SCALARS = (bool, int, float, type(None), torch.dtype, torch.device)
+
+
+def _check_structure(obj, where: str) -> None:
+    """Bound what torch.load built before anything iterates over it or converts it: depth,
+    entries per container, string length, elements per tensor and in all, and the number of
+    objects reached (a small pickle can share one list through its memo so that a walk
+    meets 2^40 leaves: the walk stops at MAX_NODES). Tensors must be plain contiguous
+    arrays: a stride-0 or overlapping view declares far more elements than its file holds."""
+    nodes = 0
+    elements = 0
+    stack = [(obj, 0, "")]
+    while stack:
+        node, depth, name = stack.pop()
+        nodes += 1
+        field = name or "(top level)"
+        if nodes > MAX_NODES:
+            raise HypersnnError(f"{where}: refused: the checkpoint holds more than {MAX_NODES} objects "
+                                "(counting shared ones at each use)")
+        if depth > MAX_NESTING:
+            raise HypersnnError(f"{where}: refused: checkpoint field '{field}' nests more than "
+                                f"{MAX_NESTING} containers deep")
+        if isinstance(node, torch.Tensor):
+            n = node.numel()
+            if n > MAX_TENSOR_ELEMENTS:
+                raise HypersnnError(f"{where}: checkpoint field '{field}' has {n} elements; at most "
+                                    f"{MAX_TENSOR_ELEMENTS} per tensor")
+            elements += n
+            if elements > MAX_TOTAL_ELEMENTS:
+                raise HypersnnError(f"{where}: refused: the checkpoint's tensors hold more than "
+                                    f"{MAX_TOTAL_ELEMENTS} elements in all (counting shared ones at each use)")
+            if node.layout == torch.strided and n > 1 and not node.is_contiguous():
+                raise HypersnnError(f"{where}: checkpoint field '{field}' is a strided view (stride 0 or "
+                                    "overlapping), not a plain array; save a contiguous tensor")
+        elif isinstance(node, dict):
+            if len(node) > MAX_CONTAINER_ITEMS:
+                raise HypersnnError(f"{where}: checkpoint field '{field}' has {len(node)} entries; at most "
+                                    f"{MAX_CONTAINER_ITEMS}")
+            for key, value in node.items():
+                if not isinstance(key, (str, int)) or isinstance(key, bool) or (
+                        isinstance(key, str) and len(key) > 200):
+                    raise HypersnnError(f"{where}: checkpoint field '{field}' has a key {_short(key)}; "
+                                        "keys are short strings")
+                stack.append((value, depth + 1, f"{name}.{key}" if name else str(key)))
+        elif isinstance(node, (list, tuple)):
+            if len(node) > MAX_CONTAINER_ITEMS:
+                raise HypersnnError(f"{where}: checkpoint field '{field}' has {len(node)} entries; at most "
+                                    f"{MAX_CONTAINER_ITEMS}")
+            stack.extend((v, depth + 1, f"{field if name else ''}[{i}]") for i, v in enumerate(node))
+        elif isinstance(node, (str, bytes)):
+            if len(node) > MAX_STRING:
+                raise HypersnnError(f"{where}: checkpoint field '{field}' is a string of {len(node)} "
+                                    f"characters; at most {MAX_STRING}")
+        elif not isinstance(node, _SCALARS) and not isinstance(node, torch.Size):
+            raise HypersnnError(f"{where}: checkpoint field '{field}' holds a {type(node).__name__}; "
+                                "a checkpoint holds tensors, numbers, strings, lists and dicts")
+
+
+# A task id is data: it names a registered Gymnasium environment ("[namespace/]Name-vN") or a
+# classifier's data set ("classify:NAME"). Gymnasium reads "module:EnvId" as "import module
+# first", so a colon anywhere else, or any character outside these, is refused: nothing read
+# from a file may cause an import.
+_GYM_ID = re.compile(r"(?:[A-Za-z0-9_.\-]+/)?[A-Za-z0-9_.\-]+\Z")
+_CLASSIFIER_ID = re.compile(r"classify:[A-Za-z0-9_.\-]+\Z")
+
+
+def _check_task(f: _Fields, task: str) -> None:
+    if len(task) > 200 or not (_GYM_ID.match(task) or _CLASSIFIER_ID.match(task)):
+        f.fail("task", f"is {_short(task)}, expected a Gymnasium id such as 'CartPole-v1' or "
+                       "'classify:NAME' (a task named in a file is never imported: no 'module:' prefix)")
+
+
+# Metadata fields that commands echo (report, evaluate, verify), with what each must be.
+_METADATA_NUMBERS = ("eval_reward_mean", "eval_reward_std", "test_accuracy", "wall_time_s")
+_METADATA_COUNTS = ("eval_episodes", "eval_seed", "eval_max_steps", "test_samples", "seed", "timesteps", "T")
+_METADATA_TEXT = ("data", "command", "budget", "config")
+
+
+def _check_metadata(f: _Fields, meta: dict) -> None:
+    for key in _METADATA_NUMBERS:
+        if key in meta:
+            v = meta[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                f.fail(f"metadata.{key}", f"is {_short(v)}, expected a finite number")
+    for key in _METADATA_COUNTS:
+        if key in meta:
+            v = meta[key]
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= INT64_MAX:
+                f.fail(f"metadata.{key}", f"is {_short(v)}, expected a whole number >= 0")
+    for key in _METADATA_TEXT:
+        if key in meta and not isinstance(meta[key], str):
+            f.fail(f"metadata.{key}", f"has type {type(meta[key]).__name__}, expected str")
+    if "test_accuracy" in meta and not 0 <= meta["test_accuracy"] <= 100:
+        f.fail("metadata.test_accuracy", f"is {_short(meta['test_accuracy'])}, expected a percentage 0..100")
 
 
 def _expected_output(config: str) -> tuple[str, str]:
@@ -178,7 +362,7 @@ def validate(ck, where: str = "checkpoint") -> None:
     version = f.get(ck, "format_version", "format_version", int)
     if version != FORMAT_VERSION:
         f.fail("format_version", f"is {_short(version)}; this hypersnn-codegen reads version {FORMAT_VERSION}")
-    f.get(ck, "task", "task", str)
+    _check_task(f, f.get(ck, "task", "task", str))
     config = f.get(ck, "config", "config", str)
     if config not in CONFIGS:
         f.fail("config", f"is {_short(config)}, expected one of {', '.join(CONFIGS)}")
@@ -193,6 +377,7 @@ def validate(ck, where: str = "checkpoint") -> None:
         f.fail("architecture.n_actions", f"is {n_act}, expected >= 2")
     if not hidden or not all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden):
         f.fail("architecture.hidden", f"is {_short(hidden)}, expected a non-empty list of widths >= 1")
+    check_network((n_in, *hidden, n_act), f"{where}: checkpoint field 'architecture'")
     want_output, want_activation = _expected_output(config)
     if output not in OUTPUTS:
         f.fail("architecture.output", f"is {_short(output)}, expected one of {', '.join(OUTPUTS)}")
@@ -208,7 +393,7 @@ def validate(ck, where: str = "checkpoint") -> None:
         bits = f.get(ck, key, key, int)
         if not 2 <= bits <= 32:
             f.fail(key, f"is {bits}, expected 2..32")
-    f.get(ck, "metadata", "metadata", dict)
+    _check_metadata(f, f.get(ck, "metadata", "metadata", dict))
     rng = f.tensor(ck, "input_range", "input_range", "float", (n_in,))
     if np.any(rng <= 0):
         f.fail("input_range", f"has {rng[rng <= 0][0]} at {_index(np.argwhere(rng <= 0)[0])}, expected > 0")
@@ -321,7 +506,12 @@ def build_model(ck: dict, precision: str = "model") -> IntegerModel | FloatModel
 
 
 def _np(t, dtype) -> np.ndarray:
-    return (t.detach().cpu().numpy() if isinstance(t, torch.Tensor) else np.asarray(t)).astype(dtype)
+    """A validated tensor as a numpy array of dtype. Through float64 or int64 first: numpy has
+    no bfloat16, and every value the validator accepted converts to these exactly."""
+    if isinstance(t, torch.Tensor):
+        t = t.detach().cpu()
+        return t.to(torch.float64 if t.is_floating_point() else torch.int64).numpy().astype(dtype)
+    return np.asarray(t).astype(dtype)
 
 
 def load(path: str | os.PathLike, precision: str = "model") -> IntegerModel | FloatModel:

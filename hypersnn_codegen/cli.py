@@ -149,7 +149,10 @@ def cmd_verify(a) -> int:
         # the sanitized library needs the ASan runtime loaded before anything else: run
         # this same command again in a process that preloads it
         env = sanitizer_environment()
-        r = subprocess.run([sys.executable, "-m", "hypersnn_codegen", *a.argv], env=env)
+        # -P (-I before Python 3.11): the working directory is not put on sys.path, so a
+        # hypersnn_codegen/ folder or a module file there cannot stand in for the installed tool
+        safe_path = "-P" if sys.version_info >= (3, 11) else "-I"
+        r = subprocess.run([sys.executable, safe_path, "-m", "hypersnn_codegen", *a.argv], env=env)
         if r.returncode == 3:  # the exit code the sanitizers are given (verify.sanitizer_environment)
             print("hypersnn-codegen: error: the sanitizers reported undefined behaviour or a memory error "
                   "in the C (report above)", file=sys.stderr)

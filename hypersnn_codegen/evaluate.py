@@ -22,17 +22,12 @@ CLASSIFIER_PREFIX = "classify:"  # a classifier checkpoint's task: "classify:" +
 
 
 def default_max_steps(env_id: str) -> int:
-    import gymnasium as gym
-
+    from .rollout import registered_spec
     from .tasks import TASKS
 
     if env_id in TASKS:
         return TASKS[env_id].eval_max_steps
-    try:
-        spec = gym.spec(env_id)
-    except gym.error.Error:
-        raise HypersnnError(f"task {env_id!r} is not a Gymnasium environment here") from None
-    return int(spec.max_episode_steps or 1000)
+    return int(registered_spec(env_id).max_episode_steps or 1000)
 
 
 def is_classifier(task: str) -> bool:
@@ -155,6 +150,9 @@ def evaluate_model(path: str, episodes: int = 100, seed: int = 0, max_steps: int
     ck = read(path)
     model = build_model(ck)
     classifier = is_classifier(ck["task"])
+    if data is not None and not classifier:
+        raise HypersnnError(f"--data {data}: {path} is a control policy ({ck['task']}), not a classifier; "
+                            "--data names a classifier's test set")
     if not classifier:
         cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
         if cap < 1:

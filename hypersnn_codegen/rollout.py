@@ -14,6 +14,8 @@ from typing import Callable
 import gymnasium as gym
 import numpy as np
 
+from .errors import HypersnnError
+
 CHUNK = 256  # environments stepped together
 
 # Seed ranges, kept apart so that a reward is never measured on states training saw:
@@ -23,8 +25,23 @@ TRAIN_SEED_BASE = 1_000_000_000
 VALIDATION_SEED_BASE = 2_000_000_000
 
 
+def registered_spec(env_id: str) -> gym.envs.registration.EnvSpec:
+    """The registered Gymnasium environment `env_id`, looked up without importing anything.
+
+    Gymnasium's own lookup (`gym.make`, `gym.spec`) imports `module` for an id written
+    "module:EnvId"; a task id read from a checkpoint is data and must never do that, so only
+    an exact entry of the registry (the environments of Gymnasium and of modules the user
+    imported) is accepted."""
+    spec = gym.envs.registry.get(env_id) if ":" not in env_id else None
+    if spec is None:
+        raise HypersnnError(f"task {env_id!r} is not a registered Gymnasium environment here "
+                            "(a task named in a checkpoint is looked up, never imported)")
+    return spec
+
+
 def make_vector_env(env_id: str, n: int, max_steps: int) -> gym.vector.VectorEnv:
     # Uses the task's vectorised implementation where Gymnasium has one (CartPole).
+    env_id = registered_spec(env_id).id
     try:
         return gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
                             max_episode_steps=max_steps)

@@ -180,11 +180,25 @@ def _columns(fields) -> list[tuple[str, int, int]]:
     return [(f.name, int(a), int(b)) for f, a, b in zip(fields, edges[:-1], edges[1:])]
 
 
+TRACE_BATCH_BYTES = 64 << 20  # one comparison batch's trace, per side, at most
+
+
+def rows_per_batch(trace_len: int) -> int:
+    """Observations compared at once: as many as keep one batch's int64 trace (and the
+    reference's intermediates, of the same size) within TRACE_BATCH_BYTES, so memory stays
+    flat in the number of inputs however wide the model."""
+    return max(1, TRACE_BATCH_BYTES // (8 * max(1, trace_len)))
+
+
 def compare(model: IntegerModel | FloatModel, compiled: CompiledModel, obs: np.ndarray,
             cmp: Comparison) -> np.ndarray:
     """Compare the C's trace and action entries (act, and act_q for integer models) with the
     reference on a batch (one sample counts once however many entries differ); returns the
     C's actions."""
+    step = rows_per_batch(compiled.trace_len)
+    if obs.shape[0] > step:  # a wide model's trace of a large batch would not fit in memory
+        return np.concatenate([compare(model, compiled, obs[i:i + step], cmp)
+                               for i in range(0, obs.shape[0], step)])
     ref = as_integers(model.trace_batch(obs), compiled.fields)
     c_flat = compiled.trace_flat(obs)
     entries = [compiled.act_batch(obs)]
@@ -205,7 +219,7 @@ def compare(model: IntegerModel | FloatModel, compiled: CompiledModel, obs: np.n
                 columns + [(nm, width + k, width + k + 1) for k, nm in enumerate(names)])
     else:
         cmp.samples += n
-    return c_flat[:, -1]
+    return c_flat[:, -1].copy()  # not a view: it would keep the whole trace batch alive
 
 
 # ------------------------------------------------------------------ test observations
@@ -219,13 +233,19 @@ def _input_grid(model) -> tuple[np.ndarray, int]:
     return (127.0 / m).astype(np.float32), 127
 
 
-def edge_observations(model, rng: np.random.Generator, combos: int = 20000) -> np.ndarray:
+EDGE_BATCH_ELEMENTS = 1 << 24  # floats in one batch of edge observations (64 MB)
+
+
+def edge_batches(model, rng: np.random.Generator, combos: int = 20000):
     """0, -0.0, the range limits, 10x the range, NaN, +-inf, +-FLT_MAX, denormals, and the
     observations whose scaled value lands exactly on a quantization step (and one ulp to
-    either side), each alone in every component, then mixed across components."""
+    either side), each alone in every component, then mixed across components; yielded in
+    batches of at most EDGE_BATCH_ELEMENTS floats, so memory stays flat however many inputs
+    the model has (a wide model gets fewer mixed rows: at most EDGE_BATCH_ELEMENTS / inputs)."""
     f32 = np.finfo(np.float32)
     n = model.n_inputs
     scale, qmax = _input_grid(model)
+    rows = max(1, EDGE_BATCH_ELEMENTS // n)
     per_input = []
     for i in range(n):
         m = np.float32(model.info["input_range"][i]) if "input_range" in model.info else np.float32(qmax / scale[i])
@@ -244,14 +264,18 @@ def edge_observations(model, rng: np.random.Generator, combos: int = 20000) -> n
         vals = np.concatenate([np.array(vals, dtype=np.float32), exact,
                                np.nextafter(exact, np.float32(np.inf)), np.nextafter(exact, np.float32(-np.inf))])
         per_input.append(vals.astype(np.float32))
-    rows = []
     for i, vals in enumerate(per_input):
-        block = np.zeros((len(vals), n), dtype=np.float32)
-        block[:, i] = vals
-        rows.append(block)
-    mixed = np.stack([rng.choice(per_input[i], size=combos) for i in range(n)], axis=1)
-    rows.append(mixed.astype(np.float32))
-    return np.concatenate(rows)
+        for start in range(0, len(vals), rows):
+            block = np.zeros((min(rows, len(vals) - start), n), dtype=np.float32)
+            block[:, i] = vals[start:start + rows]
+            yield block
+    mixed = np.stack([rng.choice(per_input[i], size=min(combos, rows)) for i in range(n)], axis=1)
+    yield mixed.astype(np.float32)
+
+
+def edge_observations(model, rng: np.random.Generator, combos: int = 20000) -> np.ndarray:
+    """All of edge_batches in one array (for small models: tests and the MCU firmware)."""
+    return np.concatenate(list(edge_batches(model, rng, combos)))
 
 
 def random_observations(model, rng: np.random.Generator, count: int) -> np.ndarray:
@@ -293,6 +317,9 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
     model = build_model(ck)
     task = ck["task"]
     classifier = is_classifier(task)
+    if data is not None and not classifier:
+        raise HypersnnError(f"--data {data}: {model_path} is a control policy ({task}), not a classifier; "
+                            "--data names a classifier's test set")
     ds = classifier_data(ck, data, str(model_path)) if classifier else None
     if classifier:
         episodes, max_steps = 0, 1  # no episodes: the test set is the closed loop's counterpart
@@ -340,12 +367,12 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
             f"{loop.mismatches} mismatches, reward {reward_mean:.2f} +- {reward_std:.2f}")
 
     rng = np.random.default_rng(seed)
-    edges = edge_observations(model, rng)
     edge_cmp = Comparison()
-    compare(model, compiled, edges, edge_cmp)
+    for batch in edge_batches(model, rng):
+        compare(model, compiled, batch, edge_cmp)
     rand_cmp = Comparison()
     t1 = time.perf_counter()
-    chunk = 1 << 16
+    chunk = max(1, min(1 << 16, EDGE_BATCH_ELEMENTS // model.n_inputs))  # bounded memory for wide inputs
     rbar = tqdm(total=random_inputs, desc="random inputs", unit="input", disable=not progress or random_inputs < 10 * chunk,
                 dynamic_ncols=True, leave=False)
     for start in range(0, random_inputs, chunk):
@@ -354,14 +381,14 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
         rbar.update(n)
     rbar.close()
     rand_s = time.perf_counter() - t1
-    log(f"random inputs: {random_inputs} random, {len(edges)} edge values; "
+    log(f"random inputs: {random_inputs} random, {edge_cmp.samples} edge values; "
         f"{rand_cmp.mismatches + edge_cmp.mismatches} mismatches")
     result = {
         "model": str(model_path), "task": task, "config": ck["config"], "seed": seed,
         "max_steps": max_steps, "episodes": episodes, "steps": steps, "mismatches": loop.mismatches,
         "reward_mean": reward_mean, "reward_std": reward_std,
         "random_inputs": random_inputs, "random_mismatches": rand_cmp.mismatches,
-        "edge_inputs": int(len(edges)), "edge_mismatches": edge_cmp.mismatches,
+        "edge_inputs": edge_cmp.samples, "edge_mismatches": edge_cmp.mismatches,
         "mismatched_fields": {k: v for c in (loop, edge_cmp, rand_cmp) for k, v in c.fields.items()},
         "first_mismatch": loop.first or edge_cmp.first or rand_cmp.first,
         "compiler": [os.path.basename(compiled.compiler), *compiled.flags], "sanitized": sanitize,

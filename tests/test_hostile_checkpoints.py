@@ -120,8 +120,84 @@ def _overflowing(ck):
     ck["T"] = 64
 
 
+def _recompressed(d, name="bad.pt"):
+    """The shipped checkpoint with its records DEFLATE-compressed (torch.save stores them):
+    a compressed record could inflate to gigabytes inside the reader."""
+    import zipfile
+
+    path = d / name
+    with zipfile.ZipFile(EXAMPLES / "cartpole" / "snn8-hdc.pt") as src, \
+            zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            dst.writestr(info.filename, src.read(info.filename))
+    return path
+
+
+def _shared_layers(ck):
+    """2,000 hidden layers that are one dict shared through the pickle memo (a 17 KB file
+    that would make gcc compile 2,000 layers)."""
+    layer = ck["int_params"]["hidden"][0]
+    ck["architecture"]["hidden"] = [10] * 2000
+    ck["int_params"]["hidden"] = [layer] * 2000
+    ck["float_params"]["hidden"] = [ck["float_params"]["hidden"][0]] * 2000
+
+
+def _dag(depth, width):
+    node = [0]
+    for _ in range(depth):
+        node = [node] * width  # each level shares the one below: width**depth leaves
+    return node
+
+
+def _link(target):
+    def build(d, name="bad.pt"):
+        path = d / name
+        path.symlink_to(target)
+        return path
+    return build
+
+
+def _fifo(d, name="bad.pt"):
+    import os
+
+    path = d / name
+    os.mkfifo(path)
+    return path
+
+
 # id: (builder, substrings the one stderr line must contain)
 CASES = {
+    # work out of proportion to the file (issue 17, item 4)
+    "stride-0-tensor-of-4e7-elements": (_mutated("cartpole/snn8-hdc.pt", _set(
+        "float_params.hidden.0.weight", torch.zeros(1).expand(10**7, 4))),
+        ["float_params.hidden[0].weight", "40000000 elements", "at most"]),
+    "stride-0-view": (_mutated("cartpole/snn8-hdc.pt", _set(
+        "float_params.hidden.0.weight", torch.zeros(1).expand(10, 4))),
+        ["float_params.hidden[0].weight", "strided view"]),
+    "compressed-record": (_recompressed, ["refused", "is compressed"]),
+    "2000-shared-layers": (_mutated("cartpole/snn8-hdc.pt", _shared_layers),
+                           ["2000 hidden layers", "at most 64"]),
+    "metadata-dag-2^40-leaves": (_mutated("cartpole/snn8-hdc.pt", _set("metadata.notes", _dag(40, 2))),
+                                 ["metadata.notes", "nests more than"]),
+    "metadata-dag-4^12-leaves": (_mutated("cartpole/snn8-hdc.pt", _set("metadata.notes", _dag(12, 4))),
+                                 ["more than 100000 objects"]),
+    "string-of-10000-characters": (_mutated("cartpole/snn8-hdc.pt", _set("metadata.command", "x" * 10000)),
+                                   ["metadata.command", "10000 characters"]),
+    "symlink-to-dev-zero": (_link("/dev/zero"), ["not a regular file"]),
+    "fifo": (_fifo, ["not a regular file"]),
+    # metadata that commands echo (report: eval_reward_*, test_accuracy)
+    "string-eval-reward": (_mutated("cartpole/snn8-hdc.pt", _set("metadata.eval_reward_mean", "high")),
+                           ["'metadata.eval_reward_mean'", "expected a finite number"]),
+    "nan-eval-reward": (_mutated("cartpole/snn8-hdc.pt", _set("metadata.eval_reward_mean", float("nan"))),
+                        ["'metadata.eval_reward_mean'", "expected a finite number"]),
+    "accuracy-above-100": (_mutated("digits/snn8-hdc.pt", _set("metadata.test_accuracy", 1e9)),
+                           ["'metadata.test_accuracy'", "0..100"]),
+    "data-not-a-string": (_mutated("digits/snn8-hdc.pt", _set("metadata.data", ["digits"])),
+                          ["'metadata.data'", "expected str"]),
+    # a task id is data: never "module:EnvId", which Gymnasium would import (issue 17, item 1)
+    "task-with-module-prefix": (_mutated("cartpole/snn8-hdc.pt", _set("task", "evil_env:CartPole-v1")),
+                                ["'task'", "never imported"]),
+    "task-path": (_mutated("cartpole/snn8-hdc.pt", _set("task", "../evil:x")), ["'task'"]),
     # the file itself
     "missing-file": (_missing_file, ["no-such-model.pt", "no such file"]),
     "empty-file": (_raw(b""), ["empty"]),
@@ -241,7 +317,9 @@ def test_export_refuses_bad_checkpoint(case, dirs):
     _assert_one_line_error(r, work, needles, bad)
 
 
-@pytest.mark.parametrize("case", ["truncated-file", "missing-threshold", "accumulator-overflows-64-bits"])
+@pytest.mark.parametrize("case", ["truncated-file", "missing-threshold", "accumulator-overflows-64-bits",
+                                  "metadata-dag-4^12-leaves", "string-eval-reward", "task-with-module-prefix",
+                                  "compressed-record"])
 @pytest.mark.parametrize("command", ["verify", "report"])
 def test_other_commands_refuse_bad_checkpoint(command, case, dirs):
     src, work = dirs
@@ -317,16 +395,22 @@ def _code_only(text: str) -> str:
 
 @pytest.mark.parametrize("source", ["cartpole/snn8-hdc.pt", "cartpole/mlp-fp32.pt"])
 def test_checkpoint_text_cannot_leave_the_comment(source, tmp_path, gcc):
+    """The file name is free text that reaches the header's comment (the task id cannot:
+    the validator admits only Gymnasium ids, test_export_refuses_bad_checkpoint); and the
+    comment filter holds for any text, the hostile task's included."""
+    from hypersnn_codegen.codegen import comment_text
+
+    filtered = comment_text(HOSTILE_TASK)
+    assert "*/" not in filtered and "/*" not in filtered and "\n" not in filtered
     ck = _shipped(source)
-    ck["task"] = HOSTILE_TASK
-    bad = tmp_path / "hostile */\n#error injected.pt".replace("/", "_")  # a file name cannot hold '/'
+    bad = tmp_path / "hostile *_ int evil; _* x\n#error injected.pt"  # a file name cannot hold '/'
     torch.save(ck, bad)
     out = tmp_path / "out"
     r = run_cli("export", bad, "--out", out, "--name", "pole")
     assert r.returncode == 0, r.stderr
     text = (out / "pole.h").read_text()
-    task_lines = [l for l in text.splitlines() if l.startswith(" * Task: ")]
-    assert len(task_lines) == 1 and "int evil;" in task_lines[0]  # the text arrived, on one line
+    model_lines = [l for l in text.splitlines() if l.startswith(" * Model: ")]
+    assert len(model_lines) == 1 and "int evil;" in model_lines[0]  # the text arrived, on one line
     code = _code_only(text)
     assert "evil" not in code and "injected" not in code
     assert not re.search(r"^\s*#\s*(error\s+injected|define\s+evil)", text, re.M)
