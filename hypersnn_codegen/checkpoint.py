@@ -21,6 +21,10 @@ is ever executed. Layout (format_version 1):
     metadata        dict: seed, timesteps, wall_time_s, evaluation reward, stages,
                     package versions, command
 
+`read` bounds the work a file can cause before anything of it is used (see its docstring
+and limits.py); `task` is an id, never "module:EnvId" (nothing read from a file imports
+anything); the metadata fields that commands echo have their types checked.
+
 `validate` checks all of it and reports the first problem as one line naming the field
 ("PATH: checkpoint field 'T' is 65, expected 1..64"). Beyond types and shapes: config fixes
 architecture.output (mlp-fp32: linear, *-hdc: hdc, else readout) and activation; float
