@@ -470,3 +470,50 @@ def test_mpc_prints_the_policy_alone_by_default(tmp_path, capsys):
     rows = json.loads((tmp_path / "m.json").read_text())["rows"]
     assert [r["lookahead"] for r in rows] == list(range(9))
     assert "| 0 (no MPC) |" in out and rows[0]["inferences_per_step"] == 1
+
+
+# ----------------------------------------------------------------------- real mounts
+
+def _in_mount_namespace(script: str) -> subprocess.CompletedProcess:
+    """Run a shell script in a private mount namespace (root: tmpfs mounts vanish with it)."""
+    import shutil
+
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-m", "true"]).returncode != 0:
+        pytest.skip("no mount namespaces here (unshare -m)")
+    return subprocess.run(["unshare", "-m", "sh", "-euc", script], capture_output=True, text=True)
+
+
+def test_export_to_a_mount_point_and_to_a_read_only_file_system(tmp_path):
+    """--out naming a mount point works (the stage is inside it, so no rename crosses file
+    systems); a read-only file system is one line, exit 2, the old files intact."""
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    cli = " ".join([sys.executable, "-m", "hypersnn_codegen"])
+    r = _in_mount_namespace(f"""
+        mount -t tmpfs tmpfs {mnt}
+        {cli} export {EXAMPLE} --out {mnt} > /dev/null
+        ls -A {mnt}
+        echo old > {mnt}/e.json
+        mount -o remount,ro {mnt}
+        set +e
+        {cli} export {EXAMPLE} --out {mnt} --name other; echo "export rc=$?"
+        {cli} evaluate {EXAMPLE} --episodes 1 --max-steps 5 --quiet --json {mnt}/e.json > /dev/null
+        echo "evaluate rc=$?"
+        ls -A {mnt}; cat {mnt}/e.json
+    """)
+    lines = r.stdout.splitlines()
+    assert sorted(lines[:2]) == [RUNTIME_HEADER, "snn8_hdc.h"], (r.stdout, r.stderr)
+    assert "export rc=2" in lines and "evaluate rc=2" in lines, (r.stdout, r.stderr)
+    assert sorted(lines[-4:-1]) == ["e.json", RUNTIME_HEADER, "snn8_hdc.h"] and lines[-1] == "old", r.stdout
+    errors = r.stderr.strip().splitlines()
+    assert len(errors) == 2 and all("Read-only file system" in e and "Traceback" not in e for e in errors), r.stderr
+    assert errors[0].startswith(f"hypersnn-codegen: error: --out {mnt}")
+    assert errors[1].startswith(f"hypersnn-codegen: error: --json {mnt}/e.json")
+
+
+def test_a_confusion_plot_that_cannot_be_written(tmp_path, monkeypatch, capsys):
+    plots = tmp_path / "plots"
+    _fail_fsync(monkeypatch, errno.ENOSPC)
+    rc, _, err = run_main(capsys, "evaluate", ROOT / "examples/digits/snn8-hdc.pt", "--plots", plots, "--quiet")
+    assert_one_line_error(rc, err, f"--plots {plots}/snn8-hdc-reference-confusion.png", "No space left on device")
+    assert os.listdir(tmp_path) == []
