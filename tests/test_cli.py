@@ -162,22 +162,24 @@ def _main_error(capsys, *args):
     return err.strip()
 
 
+WHOLE = "expected a whole number in"
+TRAIN = ["train", "--env", "CartPole-v1", "--out", "x.pt"]
+
+
 @pytest.mark.parametrize("args,message", [
-    (["verify", "m.pt", "--episodes", "-3"], "verify: argument --episodes: expected a whole number in 0..1000000, got -3"),
-    (["evaluate", "m.pt", "--episodes", "0"], "evaluate: argument --episodes: expected a whole number in 1..1000000, got 0"),
-    (["robustness", "m.pt", "--episodes", "0"], "robustness: argument --episodes: expected a whole number in 1..1000000"),
-    (["mpc", "m.pt", "--episodes", "0"], "mpc: argument --episodes: expected a whole number in 1..1000000"),
-    (["report", "m.pt", "--episodes", "0"], "report: argument --episodes: expected a whole number in 1..1000000"),
-    (["evaluate", "m.pt", "--max-steps", "0"], "argument --max-steps: expected a whole number in 1..1000000000"),
-    (["verify", "m.pt", "--max-steps", "0"], "argument --max-steps: expected a whole number in 1..1000000000"),
-    (["evaluate", "m.pt", "--seed", "-1"], "argument --seed: expected a whole number in 0..4294967295, got -1"),
-    (["verify", "m.pt", "--random-inputs", "many"], "argument --random-inputs: expected a whole number in 0..1000000000, "
-                                                   "got 'many'"),
-    (["train", "--env", "CartPole-v1", "--out", "x.pt", "--T", "0"], "train: argument --T: expected a whole number in 1..64"),
-    (["train-classifier", "--data", "digits", "--out", "x.pt", "--T", "65"], "argument --T: expected a whole number in 1..64"),
-    (["train", "--env", "CartPole-v1", "--out", "x.pt", "--timesteps", "0"], "argument --timesteps: expected a whole number "
-                                                                           "in 1..1000000000"),
-    (["robustness", "m.pt", "--jobs", "0"], "robustness: argument --jobs: expected a whole number in 1..1024, got 0"),
+    (["verify", "m.pt", "--episodes", "-3"], f"verify: argument --episodes: {WHOLE} 0..1000000, got -3"),
+    (["evaluate", "m.pt", "--episodes", "0"], f"evaluate: argument --episodes: {WHOLE} 1..1000000, got 0"),
+    (["robustness", "m.pt", "--episodes", "0"], f"robustness: argument --episodes: {WHOLE} 1..1000000"),
+    (["mpc", "m.pt", "--episodes", "0"], f"mpc: argument --episodes: {WHOLE} 1..1000000"),
+    (["report", "m.pt", "--episodes", "0"], f"report: argument --episodes: {WHOLE} 1..1000000"),
+    (["evaluate", "m.pt", "--max-steps", "0"], f"argument --max-steps: {WHOLE} 1..1000000000"),
+    (["verify", "m.pt", "--max-steps", "0"], f"argument --max-steps: {WHOLE} 1..1000000000"),
+    (["evaluate", "m.pt", "--seed", "-1"], f"argument --seed: {WHOLE} 0..4294967295, got -1"),
+    (["verify", "m.pt", "--random-inputs", "many"], f"argument --random-inputs: {WHOLE} 0..1000000000, got 'many'"),
+    ([*TRAIN, "--T", "0"], f"train: argument --T: {WHOLE} 1..64"),
+    (["train-classifier", "--data", "digits", "--out", "x.pt", "--T", "65"], f"argument --T: {WHOLE} 1..64"),
+    ([*TRAIN, "--timesteps", "0"], f"argument --timesteps: {WHOLE} 1..1000000000"),
+    (["robustness", "m.pt", "--jobs", "0"], f"robustness: argument --jobs: {WHOLE} 1..1024, got 0"),
     (["verify"], "verify: the following arguments are required: model"),
     (["bogus"], "error: argument COMMAND: invalid choice: 'bogus'"),
 ])
