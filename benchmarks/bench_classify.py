@@ -1,6 +1,6 @@
 """The digits classifier examples: train, time, evaluate, verify, report; write the docs.
 
-    .venv/bin/python benchmarks/bench_classify.py [--docs-only | --skip-train]
+    .venv/bin/python benchmarks/bench_classify.py [--docs-only | --skip-train | --report-only]
 
 Runs, exactly as examples/digits/README.md and docs/classification.md show them:
 
@@ -95,9 +95,13 @@ def main() -> int:
     ap.add_argument("--skip-train", action="store_true",
                     help="keep the shipped checkpoints and their stored training times; run evaluate, verify, "
                          "mcu and report again (after a change to the C export)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="run only the report command (seconds: worst-case counts), then rewrite the docs")
     a = ap.parse_args()
     RESULTS.mkdir(parents=True, exist_ok=True)
-    if not a.docs_only:
+    if a.report_only:
+        run(report_args())
+    elif not a.docs_only:
         walls = {}
         for stem, config, T in MODELS:
             cmd = commands(stem, config, T)

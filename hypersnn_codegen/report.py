@@ -304,7 +304,8 @@ def report(paths: list[str], spike_rate: str = "worst", episodes: int = 100, see
         entry.update(model_cost(model, table, activity))
         paper = PAPER_TOTAL_PJ.get(ck["task"], {}).get(entry["label"])
         entry["paper_total_energy_pj"] = None if paper is None else float(paper)
-        entry["paper_energy_printed"] = PAPER_ENERGY_PRINTED.get(ck["task"], {}).get(entry["label"])
+        printed = PAPER_ENERGY_PRINTED.get(ck["task"], {}).get(entry["label"])
+        entry["paper_energy_printed"] = None if printed is None else list(printed)  # as JSON reads it back
         models.append(entry)
     # energy relative to the mlp-fp32 model of the same task, when one is in the list
     for m in models:

@@ -1,0 +1,189 @@
+"""The documents say what was measured: a generated document equals what its script makes
+of the stored results now, the cheap figures equal what the code computes now, the paper
+is quoted as printed, and every record under benchmarks/results/ says where it came from.
+
+A failure here after a change to the code means: regenerate the document with the script
+named in its first lines (e.g. `.venv/bin/python benchmarks/energy_report.py`)."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from decimal import Decimal
+from fractions import Fraction
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import energy_report  # noqa: E402
+import reproduce_results  # noqa: E402
+import robustness_report  # noqa: E402
+from provenance import FIELDS  # noqa: E402
+from shipped import CLASSIFIER_DIRS, TASK_DIRS, models_of  # noqa: E402
+
+from hypersnn_codegen.report import (PAPER_ENERGY_PRINTED, PAPER_HEADLINE, PAPER_HEADLINE_PRINTED,  # noqa: E402
+                                     PAPER_TOTAL_PJ, markdown, printed_pj, public, report)
+
+RECORDS = sorted(RESULTS.rglob("*.json"))
+
+
+@pytest.fixture(autouse=True)
+def at_root(monkeypatch):
+    monkeypatch.chdir(ROOT)  # the records name models by their path from the repository root
+
+
+def _block(text: str) -> str:
+    return "\n".join(line.rstrip() for line in text.strip().splitlines())
+
+
+# ----------------------------------------------------------------------------- the paper, as printed
+
+def _printed(text: str) -> tuple[Fraction, int]:
+    """'9.96%', '101.07 pJ', '0.6897 J': the number and its count of decimals."""
+    number = re.match(r"[0-9.]+", text).group(0)
+    return Fraction(number), -Decimal(number).as_tuple().exponent
+
+
+def test_the_papers_totals_are_the_sums_of_its_printed_cells():
+    assert PAPER_TOTAL_PJ["CartPole-v1"]["mlp-fp32"] == 232  # "157pJ" + "75pJ", not our 232.8
+    assert PAPER_TOTAL_PJ["LunarLander-v3"]["mlp-fp32"] == Fraction("18114.8")  # its text: "18.1148 J"
+    assert printed_pj("2.43fJ") == Fraction("0.00243") and printed_pj("1.952J") == 1952
+
+
+@pytest.mark.parametrize("task", list(PAPER_HEADLINE_PRINTED))
+def test_the_papers_text_agrees_with_its_table_cells(task):
+    """The ratio and energies its text prints follow from its printed cells, rounded as printed."""
+    said, totals = PAPER_HEADLINE_PRINTED[task], PAPER_TOTAL_PJ[task]
+    unit = Fraction(1000) if task == "LunarLander-v3" else Fraction(1)  # LunarLander prints nJ as "J"
+    checks = [("ratio", 100 * totals[PAPER_HEADLINE[task]] / totals["mlp-fp32"]),
+              ("energy", totals[PAPER_HEADLINE[task]] / unit)]
+    if "mlp_energy" in said:
+        checks.append(("mlp_energy", totals["mlp-fp32"] / unit))
+    for key, exact in checks:
+        value, decimals = _printed(said[key])
+        assert round(exact, decimals) == value, (task, key, said[key], float(exact))
+    assert set(PAPER_ENERGY_PRINTED[task]) == set(totals)
+
+
+# ----------------------------------------------------------------------------- provenance of the records
+
+@pytest.mark.parametrize("path", RECORDS, ids=lambda p: str(p.relative_to(RESULTS)))
+def test_every_record_says_where_it_came_from(path):
+    prov = json.loads(path.read_text()).get("provenance")
+    assert isinstance(prov, dict), "no provenance: stamp it (benchmarks/provenance.py)"
+    assert set(FIELDS) <= set(prov)
+    assert re.fullmatch(r"[0-9a-f]{40}(-dirty)?", prov["commit"])
+    commands = prov["command"] if isinstance(prov["command"], list) else [prov["command"]]
+    assert commands and all(isinstance(c, str) and c.startswith("hypersnn-codegen ") for c in commands)
+    assert isinstance(prov["recorded"], str) and prov["recorded"]
+    if prov["versions"] is None:  # only a record stamped afterwards may lack them, and it says so
+        assert "afterwards from git log" in prov["recorded"]
+    else:
+        assert prov["versions"]["python"] and prov["versions"]["hypersnn-codegen"]
+
+
+def test_results_hold_one_copy_of_each_record_and_no_cache():
+    assert RECORDS, "no records found"
+    assert not (RESULTS / "results.json").exists()  # it duplicated models/*.json
+    assert not [p for p in RESULTS.rglob("*") if p.is_dir() and p.name == "parts"]  # resume caches: benchmarks/out/
+
+
+# ----------------------------------------------------------------------------- energy: recomputed in seconds
+
+@pytest.mark.parametrize("task", list(TASK_DIRS))
+def test_energy_doc_worst_case_tables_are_what_report_prints_now(task):
+    fresh = markdown(report(models_of(task)), details=False)
+    body = _block("\n".join(fresh.strip().splitlines()[1:]))  # the doc drops the "Energy table:" line
+    assert body in _block((ROOT / "docs" / "energy.md").read_text()), \
+        "docs/energy.md is stale: .venv/bin/python benchmarks/energy_report.py"
+
+
+@pytest.mark.parametrize("task", list(TASK_DIRS))
+def test_energy_records_worst_case_is_what_report_computes_now(task):
+    """The measured record's worst-case figures (and sizes) equal a fresh worst-case report;
+    the measured rates themselves take minutes and are checked for consistency only."""
+    stored = json.loads((RESULTS / "energy" / f"{TASK_DIRS[task]}.json").read_text())
+    fresh = public(report(models_of(task)))
+    assert [m["path"] for m in stored["models"]] == [m["path"] for m in fresh["models"]]
+    for s, f in zip(stored["models"], fresh["models"]):
+        for key in ("structure", "param_bytes", "table_bytes", "paper_total_energy_pj", "paper_energy_printed"):
+            assert s[key] == f[key], (s["path"], key)
+        assert s["worst_total_energy_pj"] == f["total_energy_pj"], s["path"]
+        assert s["total_energy_pj"] <= s["worst_total_energy_pj"] * (1 + 1e-12), s["path"]
+        for sl, fl in zip(s["layers"], f["layers"], strict=True):
+            assert (sl["worst_ops"], sl["table_bytes"], sl["param_bytes"]) == \
+                (fl["ops"], fl["table_bytes"], fl["param_bytes"]), (s["path"], sl["layer"])
+
+
+def test_energy_doc_headline_and_sizes_are_what_the_script_makes_of_the_records():
+    results = {task: json.loads((RESULTS / "energy" / f"{d}.json").read_text()) for task, d in TASK_DIRS.items()}
+    doc = _block((ROOT / "docs" / "energy.md").read_text())
+    assert _block("\n".join(energy_report.headline(results))) in doc
+    assert _block("\n".join(energy_report.sizes(results))) in doc
+
+
+def test_classification_report_record_is_what_report_computes_now():
+    stored = json.loads((RESULTS / "classification" / "report.json").read_text())
+    stored.pop("provenance")
+    paths = [m["path"] for m in stored["models"]]
+    assert paths == models_of(next(iter(CLASSIFIER_DIRS)))
+    assert public(report(paths)) == stored
+
+
+def test_readme_cartpole_cost_table_is_what_report_prints_now():
+    paths = [f"examples/cartpole/{s}.pt" for s in ("mlp-fp32", "snn8", "snn8-hdc")]
+    fresh = markdown(report(paths), details=False).split("### Model size")[0]
+    table = _block("\n".join(line for line in fresh.splitlines() if line.startswith("|")))
+    assert table in _block((ROOT / "README.md").read_text())
+
+
+# ----------------------------------------------------------------------------- pages generated from stored results
+
+def _machine(text: str, pattern: str) -> str:
+    return re.search(pattern, text).group(1)
+
+
+def test_robustness_pages_are_what_the_script_makes_of_the_stored_sweeps():
+    doc = (ROOT / "docs" / "robustness.md").read_text()
+    machine = _machine(doc, r"one\s+task at a time, on (.+?)\. The JSON")
+    for path, text in robustness_report.write_docs(machine=machine, write=False).items():
+        assert text == path.read_text(), f"{path.relative_to(ROOT)} is stale: benchmarks/robustness_report.py --docs-only"
+
+
+def test_results_pages_are_what_the_script_makes_of_the_records():
+    doc = (ROOT / "docs" / "results.md").read_text()
+    machine = _machine(doc, r"Machine: (.+)\.\n")
+    texts = reproduce_results.write_docs(reproduce_results.collect(), machine=machine, write=False)
+    for path, text in texts.items():
+        assert text == path.read_text(), f"{path.relative_to(ROOT)} is stale: benchmarks/reproduce_results.py --docs-only"
+
+
+def test_readme_rewards_and_mlp_gaps_are_the_records():
+    readme = (ROOT / "README.md").read_text()
+    records = reproduce_results.collect()
+    ours = {f"{e['reward_mean']:.2f} ± {e['reward_std']:.2f}" for e in records.values()}
+    table = readme.split("| task (cap) |")[1].split("\n\n")[0]
+    quoted = re.findall(r"-?\d+\.\d\d ± \d+\.\d\d", table)
+    assert quoted and set(quoted) <= ours
+    for task, mine, paper in reproduce_results.mlp_vs_paper(records):
+        if mine != paper:
+            assert f"{task.split('-')[0]} {100 * (mine - paper) / abs(paper):+.1f}%" in readme
+
+
+# ----------------------------------------------------------------------------- user text
+
+USER_TEXT = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "benchmarks" / "README.md",
+             *sorted((ROOT / "benchmarks").glob("*.md.in")), *sorted((ROOT / "examples").glob("*/README.md"))]
+
+
+@pytest.mark.parametrize("path", USER_TEXT, ids=lambda p: str(p.relative_to(ROOT)))
+def test_user_text_has_no_development_leftovers(path):
+    """The paper is cited by its title, not by a path outside the repository; no "the issue"."""
+    text = path.read_text()
+    for pattern in (r"shared/", r"\.\./shared", r"\bthe issue\b", r"\bissue \d+", r"\bissue's\b"):
+        assert not re.search(pattern, text, re.IGNORECASE), (path.name, pattern)
