@@ -1,4 +1,4 @@
-"""Core pipeline benchmarks (issue: core pipeline on CartPole). Prints a table.
+"""Core pipeline benchmarks on CartPole. Prints a table.
 
     .venv/bin/python benchmarks/bench_core.py [--seeds 0] [--skip-train]
 
