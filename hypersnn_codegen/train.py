@@ -195,6 +195,15 @@ def _progress(total: int, desc: str, enabled: bool):
                 disable=not enabled, dynamic_ncols=True, leave=True, file=sys.stderr)
 
 
+def _finish(bar) -> None:
+    """Close a stage's bar at 100 %: a stage that stops early (solved) did all it needed,
+    so its total becomes the work done rather than a bar left part-way."""
+    if bar.total is not None and bar.n < bar.total:
+        bar.total = bar.n
+        bar.refresh()
+    bar.close()
+
+
 class _Teacher:
     """The teacher's Q-network as a plain torch MLP (SB3's QNetwork without its wrapper)."""
 
@@ -228,9 +237,27 @@ def _teacher_key(task: Task, seed: int, timesteps: int, budget: "Budget") -> dic
             "teacher_validation": budget.teacher_validation, "max_steps": budget.max_steps}
 
 
+def _is_sb3_zip(path: str) -> bool:
+    """A Stable-Baselines3 save (model.save): a zip archive with a `data` member (JSON) and
+    `policy.pth`. Only the archive's directory is read, nothing is unpickled. (A torch.save
+    file is a zip archive too, with its members under one folder: never these names.)"""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+    except Exception:  # noqa: BLE001 - not a zip, or a damaged one: the torch.load after says so
+        return False
+    return {"data", "policy.pth"} <= names
+
+
 def load_teacher(path: str, task: Task, seed: int, timesteps: int, budget: "Budget") -> tuple[_Teacher, dict]:
     """A teacher saved by an earlier `train --teacher PATH` with the same task, seed and
     budget (so reusing it gives the same checkpoint as retraining it)."""
+    if _is_sb3_zip(path):
+        raise HypersnnError(f"--teacher {path}: a Stable-Baselines3 model, which --teacher does not accept yet; "
+                            "it takes a teacher file written by an earlier `hypersnn-codegen train --teacher FILE` "
+                            "(a path that does not exist yet: this run trains the teacher and stores it there)")
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
@@ -291,7 +318,8 @@ def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log,
             self.next_check = cfg["learning_starts"] + every
 
         def _on_step(self) -> bool:
-            self.bar.update(self.training_env.num_envs)
+            # a last rollout may pass the budget: the bar stops at its total
+            self.bar.update(min(self.training_env.num_envs, self.bar.total - self.bar.n))
             if self.num_timesteps < self.next_check:
                 return True
             self.next_check += every
@@ -299,10 +327,13 @@ def train_teacher(task: Task, seed: int, timesteps: int, progress: bool, log,
             self.bar.set_postfix(val_reward=f"{mean:.0f}")
             if mean > best["reward"]:
                 best.update(reward=mean, state=copy.deepcopy(dqn.q_net.state_dict()), step=self.num_timesteps)
-            return mean < task.solved_reward  # solved: more training cannot gain much
+            if not mean < task.solved_reward:  # solved: more training cannot gain much
+                self.bar.set_postfix(val_reward=f"{mean:.0f}", stopped="solved")
+                return False
+            return True
 
         def _on_training_end(self) -> None:
-            self.bar.close()
+            _finish(self.bar)
 
     dqn.learn(total_timesteps=timesteps, callback=Callback())
     if best["state"] is not None:
@@ -382,29 +413,38 @@ def _torch_policy(fn):
 
 def stage_runner(net: nn.Module, rounds: dict, bar, fit_data, validate, solved: float,
                  gen: torch.Generator, grow=None, score: str = "val_reward", score_format: str = ".0f",
-                 batch: int = 512):
+                 batch: int = 512, progress: bool = False):
     """The round loop every training stage shares: fit, optionally post-process
     (`after_round`), validate, keep the best round's weights. Control policies `grow` their
     DAgger data after each round; classifiers train on a fixed set.
 
-    Returns run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None) ->
-    (best score, its std, what after_round returned in the best round)."""
+    bar: one progress bar the rounds of every stage advance, or None for a bar per stage
+    (shown if `progress`), labelled with the stage, that ends at 100 % when it stops early.
 
-    def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None):
+    Returns run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None,
+    label=None) -> (best score, its std, what after_round returned in the best round);
+    label names the stage's own bar (default: name)."""
+
+    def run_stage(name, loss_fn, params, policy_fn, epochs, lr, after_round=None, label=None):
         best = (-np.inf, None, None)
+        stage_bar = bar if bar is not None else _progress(rounds[name], label or name, progress)
         for _ in range(rounds[name]):
             _fit(loss_fn, params(), fit_data(), epochs, lr, gen, batch)
             extra = after_round() if after_round else None
             policy = policy_fn()
             mean, std = validate(policy)
-            bar.update(1)
-            bar.set_postfix({"stage": name, score: format(mean, score_format)})
+            stage_bar.update(1)
+            # a shared bar says which stage; a stage's own bar says so in its label
+            stage_bar.set_postfix({"stage": name, score: format(mean, score_format)} if bar is not None
+                                  else {score: format(mean, score_format)})
             if mean > best[0]:
                 best = (mean, (copy.deepcopy(net.state_dict()), extra), std)
             if mean >= solved:
                 break  # more rounds cannot gain meaningfully
             if grow is not None:
                 grow(policy)
+        if bar is None:
+            _finish(stage_bar)
         net.load_state_dict(best[1][0])
         return best[0], best[2], best[1][1]
 
@@ -497,11 +537,21 @@ class Budget:
     teacher_validation: int = 16
     test_episodes: int = 100
     max_steps: int | None = None  # episode cap for training and test, if not the task's
+    # cap on the DQN teacher's environment steps (None: the task's budget or --timesteps).
+    # Without it a capped run trains the teacher for the task's whole budget: its early
+    # stop waits for the task's solved reward, which episodes of max_steps cannot reach.
+    teacher_timesteps: int | None = None
 
 
 FULL = Budget()
 QUICK = Budget(student_rounds=2, snn_rounds=1, hdc_rounds=1, first_collect=4, collect=2, validation=4,
-               teacher_validation=4, test_episodes=5, max_steps=200)
+               teacher_validation=4, test_episodes=5, max_steps=200, teacher_timesteps=2000)
+
+
+def budget_name(budget: Budget) -> str | dict:
+    """What the checkpoint's metadata records of the budget: "full", "quick" (a smoke test's
+    model), or every setting of another one."""
+    return "full" if budget == FULL else "quick" if budget == QUICK else dataclasses.asdict(budget)
 
 
 def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timesteps: int | None = None,
@@ -523,6 +573,12 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
     timesteps = task.timesteps if timesteps is None else timesteps
     if timesteps < 1:
         raise HypersnnError(f"--timesteps {timesteps}: expected a positive number")
+    if budget.teacher_timesteps is not None:
+        timesteps = min(timesteps, budget.teacher_timesteps)
+    if budget == QUICK:
+        log(f"quick: a smoke test (teacher {timesteps} steps, {budget.student_rounds} student round(s), "
+            f"{budget.validation} validation episodes, episodes capped at {task.eval_max_steps} steps): "
+            "the model only shows that the pipeline runs; it is not a policy to deploy")
     bits = config_bits(config)
     use_hdc = config.endswith("-hdc")
     floating = config == "mlp-fp32"
@@ -554,13 +610,12 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         net.input_gain.copy_(torch.as_tensor(1.0 / np.maximum(spread, 1e-6), dtype=torch.float32))
         rounds = {"student": budget.student_rounds, "snn": 0 if floating else budget.snn_rounds,
                   "hdc": budget.hdc_rounds if use_hdc else 0}
-        total = rounds["student"] + rounds["snn"] + len(HDC_TARGETS) * rounds["hdc"]
-        bar = _progress(total, "student", progress)
-
+        # a progress bar per stage (bar=None), each labelled with its stage
         run_stage = stage_runner(
-            net, rounds, bar, lambda: data.tensors(teacher),
+            net, rounds, None, lambda: data.tensors(teacher),
             lambda policy: _validate(policy, task, seed, budget.validation), task.solved_reward, gen,
-            grow=lambda policy: data.add(_collect(policy, task, rng, budget.collect, epsilon=0.05)))
+            grow=lambda policy: data.add(_collect(policy, task, rng, budget.collect, epsilon=0.05)),
+            progress=progress)
 
         def float_policy():
             return build_model(_checkpoint_dict(net, task, scale, 1, bits, None, "mlp-fp32", {})).act_batch
@@ -589,7 +644,7 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
                 return obs, teacher.act(obs), data.tensors(teacher)[2].numpy()
 
             result = train_hdc(net, task, scale, T, bits, n_act, labelled, run_stage,
-                               lambda policy: _validate(policy, task, seed, budget.validation))
+                               lambda policy: _validate(policy, task, seed, budget.validation), progress=progress)
             mean, std, hdc = result["reward_mean"], result["reward_std"], result["labels"]
             kept, (unpruned, unpruned_mean) = int(hdc[1].sum()), result["unpruned"]
             stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, fine-tuned towards the "
@@ -598,7 +653,6 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
                            "reward_mean": mean, "reward_std": std})
             log(f"hdc: SNN + HDC ({result['target']} target; {kept}/{hdc[1].size} positions kept, pruned from "
                 f"{unpruned} at validation reward {unpruned_mean:.1f}): validation reward {mean:.1f} +- {std:.1f}")
-        bar.close()
 
         final = build_model(_checkpoint_dict(net, task, scale, T, bits, hdc, config, {}))
         rewards, _ = run_episodes(final.act_batch, task.env_id, budget.test_episodes, 0, task.eval_max_steps)
@@ -609,7 +663,7 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
             "wall_time_s": round(wall, 1),
             "eval_reward_mean": float(rewards.mean()), "eval_reward_std": float(rewards.std()),
             "eval_episodes": budget.test_episodes, "eval_seed": 0, "eval_max_steps": task.eval_max_steps,
-            "config": config, "T": T, "budget": "full" if budget == FULL else dataclasses.asdict(budget),
+            "config": config, "T": T, "budget": budget_name(budget),
             "stages": stages, "versions": _versions(), "command": command,
         }
         ck = _checkpoint_dict(net, task, scale, T, bits, hdc, config=config, metadata=metadata)
@@ -623,7 +677,8 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
 
 def train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, labelled, run_stage,
               validate, prune_tolerance: float | None = None, targets: tuple[str, ...] = HDC_TARGETS,
-              epochs: int = HDC_EPOCHS, lr: float = HDC_LR, beta: float = HDC_BETA) -> dict:
+              epochs: int = HDC_EPOCHS, lr: float = HDC_LR, beta: float = HDC_BETA,
+              progress: bool = False) -> dict:
     """Stage 4: HDC labels (Algorithm 3), pruning, fine-tuning towards the labels.
 
     labelled() -> (inputs, classes, weights): the labelled samples the labels are computed
@@ -632,7 +687,8 @@ def train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, 
     which more rounds cannot help; pruning keeps the validation score within
     prune_tolerance of the unpruned one (default PRUNE_TOLERANCE * |solved reward|).
     targets: the fine-tuning targets tried in turn (of HDC_TARGETS); epochs and
-    lr: of each fine-tuning round; beta: the logit scale of the soft Hamming decision.
+    lr: of each fine-tuning round; beta: the logit scale of the soft Hamming decision;
+    progress: a bar over the pruning candidates validated.
 
     Each round tunes the hidden layers towards the current labels, then recomputes the
     labels from the tuned network: the kept model is always "network + the labels
@@ -685,7 +741,7 @@ def train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, 
         mean, std, labels = run_stage(
             "hdc", hdc_loss, net.hidden.parameters,
             lambda: _integer_model(net, task, scale, T, bits, state["hdc"]).act_batch,
-            epochs, lr, after_round=make_labels)
+            epochs, lr, after_round=make_labels, label=f"hdc ({target} target)")
         if best is None or mean > best[0]:
             best = (mean, std, labels, copy.deepcopy(net.state_dict()), target)
         if best[0] >= task.solved_reward:
@@ -704,11 +760,16 @@ def train_hdc(net: PolicyNet, task: Task, scale, T: int, bits: int, n_act: int, 
         by_size[1] = single_positions(*args)[:PRUNE_SINGLES]
     tolerance = PRUNE_TOLERANCE * abs(task.solved_reward) if prune_tolerance is None else prune_tolerance
     floor = min(mean, task.solved_reward) - tolerance
-    for size in (k for k in PRUNE_SIZES if k in by_size):
-        for mask in by_size[size]:
+    candidates = [mask for size in PRUNE_SIZES if size in by_size for mask in by_size[size]]
+    bar = _progress(len(candidates), "hdc pruning", progress and bool(candidates))
+    try:
+        for mask in candidates:  # from the fewest positions up
             hdc = (labels[0], mask)
             m, sd = validate(_integer_model(net, task, scale, T, bits, hdc).act_batch)
+            bar.update(1)
             if m >= floor:
                 result.update(labels=hdc, reward_mean=m, reward_std=sd)
                 return result
-    return result
+        return result
+    finally:
+        _finish(bar)

@@ -64,3 +64,68 @@ def test_same_seed_same_checkpoint(short_run, tmp_path):
         else:
             assert a[k] == b[k], k
     assert render(hypersnn_codegen.load(paths[0]), "m") == render(hypersnn_codegen.load(paths[1]), "m")
+
+
+def _bar_ends(stderr: str) -> dict[str, str]:
+    """The last state each progress bar printed, by its label (tqdm redraws with \\r)."""
+    ends = {}
+    for part in stderr.replace("\r", "\n").splitlines():
+        label, sep, rest = part.partition(":")
+        if sep and "%|" in rest:
+            ends[label.strip()] = rest
+    return ends
+
+
+def test_quick_run_is_bounded_says_smoke_test_and_each_stage_bar_ends_at_100(tmp_path):
+    """--quick caps the teacher (it used to train CartPole's whole 100,000-step budget: its
+    early stop waits for a reward the quick episode cap cannot reach), says its model is a
+    smoke test and records the budget; every stage has its own labelled bar, finished."""
+    from conftest import run_cli
+    from hypersnn_codegen.train import QUICK
+
+    out = tmp_path / "q.pt"
+    r = run_cli("train", "--env", "CartPole-v1", "--quick", "--out", out)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "smoke test" in r.stdout and "not a policy to deploy" in r.stdout  # with the stage reports
+    meta = torch.load(out, weights_only=True)["metadata"]
+    assert meta["budget"] == "quick"
+    assert meta["timesteps"] == QUICK.teacher_timesteps < 100_000
+    assert meta["teacher_env_steps"] < QUICK.teacher_timesteps + 256  # a last rollout of 4 x 64 steps
+    ends = _bar_ends(r.stderr)
+    for label in ("teacher DQN", "student", "snn", "hdc (rates target)"):
+        assert label in ends and ends[label].lstrip().startswith("100%"), (label, ends)
+
+
+def test_an_sb3_model_as_teacher_is_refused_in_one_line_without_unpickling(tmp_path):
+    """A Stable-Baselines3 save is recognised from its zip directory alone (a hand-made one
+    whose policy.pth would make a directory if it were unpickled, and a real one), and the
+    message says what --teacher takes; a torch.save teacher file is not mistaken for one."""
+    import os
+    import pickle
+    import zipfile
+
+    from stable_baselines3 import DQN
+
+    from conftest import run_cli
+    from hypersnn_codegen.train import _is_sb3_zip
+
+    class Trap:
+        def __reduce__(self):
+            return os.mkdir, (str(tmp_path / "unpickled"),)
+
+    handmade = tmp_path / "handmade.zip"
+    with zipfile.ZipFile(handmade, "w") as z:
+        z.writestr("data", "{}")
+        z.writestr("policy.pth", pickle.dumps(Trap()))
+    real = tmp_path / "real.zip"
+    DQN("MlpPolicy", "CartPole-v1", device="cpu").save(real)
+    for teacher in (handmade, real):
+        out = tmp_path / "out.pt"
+        r = run_cli("train", "--env", "CartPole-v1", "--teacher", teacher, "--out", out, "--quiet")
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1, r.stderr
+        assert "a Stable-Baselines3 model" in lines[0] and "hypersnn-codegen train --teacher FILE" in lines[0]
+        assert not out.exists() and not (tmp_path / "unpickled").exists()
+    plain = tmp_path / "plain.pt"
+    torch.save({"format": "hypersnn-codegen-teacher", "state_dict": {}}, plain)
+    assert not _is_sb3_zip(str(plain)) and _is_sb3_zip(str(real))
