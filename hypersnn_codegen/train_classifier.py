@@ -20,6 +20,7 @@ seed); the test set is touched once, by the final model. The checkpoint's task i
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from dataclasses import dataclass
 
@@ -69,6 +70,14 @@ class ClassifierBudget:
 FULL = ClassifierBudget()
 QUICK = ClassifierBudget(student_rounds=2, student_epochs=2, snn_rounds=1, snn_epochs=1, hdc_rounds=1,
                          hdc_epochs=1)
+
+
+def budget_name(budget: ClassifierBudget) -> str:
+    """What the metadata records of the budget: "full", "quick", or every setting of another
+    one as JSON (a string: the checkpoint reader holds echoed metadata to text)."""
+    if budget in (FULL, QUICK):
+        return "full" if budget == FULL else "quick"
+    return json.dumps(dataclasses.asdict(budget), sort_keys=True)
 
 
 def input_range(x: np.ndarray) -> np.ndarray:
@@ -225,7 +234,7 @@ def train_classifier(data: str | Dataset, out: str, config: str = "snn8-hdc", T:
             "data": ds.source, "dataset": ds.description, "class_names": list(ds.class_names),
             "train_samples": int(len(y_fit)), "validation_samples": int(len(y_val)),
             "test_samples": int(len(ds.y_test)), "test_accuracy": test_acc,
-            "budget": "full" if budget == FULL else dataclasses.asdict(budget),
+            "budget": budget_name(budget),
             "stages": stages, "versions": _versions(), "command": command,
         }
         ck = _checkpoint_dict(net, task, scale, T, bits, hdc, config=config, metadata=metadata)
