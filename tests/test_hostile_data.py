@@ -1,10 +1,13 @@
 """Hostile data files for train-classifier, evaluate and verify (issue 17, item 8) and an
 absurd --hidden (item 5): bounded memory, non-regular files refused without blocking,
-"too few samples", each one line and exit status 2. Every hostile file is written here, in
+"too few samples", each one line and exit status 2 (and the metadata's budget as text, which
+the checkpoint reader requires). Every hostile file is written here, in
 tmp_path; the byte cap is lowered so that a bomb a few times over it stays small and fast."""
 
 import contextlib
+import dataclasses
 import gzip
+import json
 import os
 import signal
 import socket
@@ -19,7 +22,8 @@ from conftest import ROOT
 from hypersnn_codegen import datasets, limits
 from hypersnn_codegen.datasets import load
 from hypersnn_codegen.errors import HypersnnError
-from hypersnn_codegen.train_classifier import check_samples, parse_hidden, train_classifier
+from hypersnn_codegen.train_classifier import (FULL, QUICK, budget_name, check_samples, parse_hidden,
+                                               train_classifier)
 from test_datasets import fails, idx_images, write_fashion, write_har, write_isolet
 
 MIB = 1 << 20
@@ -325,3 +329,11 @@ def test_cli_absurd_hidden(tmp_path):
     one_line_error(r, "--hidden 100000000: a layer of 100000000 neurons")
     assert int(r.stdout.split()[-1]) < 64 * 1024, r.stdout  # nothing of its size was allocated
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_metadata_budget_is_text():
+    # The checkpoint reader refuses echoed metadata that is not a string (a dict was written
+    # for any budget but the full one); tests/test_classify.py trains with QUICK.
+    custom = dataclasses.replace(QUICK, batch=8)
+    assert (budget_name(FULL), budget_name(QUICK)) == ("full", "quick")
+    assert json.loads(budget_name(custom)) == dataclasses.asdict(custom) | {"hdc_targets": ["rates", "labels"]}
