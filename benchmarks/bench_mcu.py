@@ -37,6 +37,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from shipped import HEADLINE_STEMS, SHIPPED_DIRS, models_of  # noqa: E402
 
+from hypersnn_codegen.mcu import per_action  # noqa: E402
+
 TARGETS = ["cortex-m0plus", "cortex-m3", "cortex-m4f", "avr"]
 RESULTS = ROOT / "benchmarks" / "results" / "mcu"
 PARTS = ROOT / "benchmarks" / "out" / "mcu-parts"  # --per-model: one JSON per model, so a long AVR run can resume (a cache, not committed)
@@ -120,14 +122,16 @@ def rows_of(task: str, results_by_target: dict[str, list[dict]]) -> list[str]:
     for model in models_of(task):
         for r in by_model.get(model, []):
             base = next((b for b in results_by_target[r["target"]] if b["config"] == "mlp-fp32"), None)
-            ratio = f"{r['instructions_per_inference'] / base['instructions_per_inference']:.3f}" if base else "-"
+            # per_action: an AVR count is in cycles, under cycles_per_inference (records made
+            # before had it under instructions_per_inference)
+            act, act_q = per_action(r), per_action(r, "act_q")
+            ratio = f"{act / per_action(base):.3f}" if base else "-"
             unit = " cycles" if r["unit"] == "cycles" else ""
             name = Path(model).stem
             bold = "**" if name in HEADLINE_STEMS.get(task, ()) else ""
             out.append(f"| {bold}{name}{bold} | {r['target']} | {sum(r['inputs'].values()):,} | {r['mismatches']} | "
                        f"{r['flash_bytes']:,} ({r['library_flash_bytes']:,}) | {r['ram_bytes']} | {r['stack_bytes']} | "
-                       f"{r['instructions_per_inference']:,}{unit} | "
-                       f"{format(r['instructions_per_inference_q'], ',') if 'instructions_per_inference_q' in r else '-'} | "
+                       f"{act:,}{unit} | {'-' if act_q is None else format(act_q, ',')} | "
                        f"{ratio} |")
     return out
 

@@ -249,27 +249,43 @@ def cmd_mpc(a) -> int:
 
 
 def cmd_mcu(a) -> int:
-    from .mcu import TARGETS, run_mcu
+    from .mcu import INPUT_KINDS, TARGETS, check_tools, parse_list, per_action, prepare_keep, run_mcu
 
-    targets = [t.strip() for t in a.target.split(",") if t.strip()]
-    for t in targets:
-        if t not in TARGETS:
-            raise HypersnnError(f"--target {t!r}: expected one of {', '.join(TARGETS)}")
-    inputs = [k.strip() for k in a.inputs.split(",") if k.strip()]
-    for k in inputs:
-        if k not in ("trace", "random", "edge"):
-            raise HypersnnError(f"--inputs {k!r}: expected trace, random or edge")
+    targets = parse_list("--target", a.target, TARGETS)
+    inputs = parse_list("--inputs", a.inputs, INPUT_KINDS)
+    for t in targets:  # every program every target needs, before hours of builds for the first
+        check_tools(t)
+    runs = [(path, t) for path in a.models for t in targets]
+    keeps: list[Path | None] = [None] * len(runs)
+    if a.keep:
+        if Path(a.keep).exists() and not Path(a.keep).is_dir():
+            raise HypersnnError(f"--keep {a.keep}: exists and is not a directory")
+        names: set[str] = set()
+        for k, (path, t) in enumerate(runs):  # a directory per run: MODEL-TARGET, numbered if a name repeats
+            name, n = f"{Path(path).stem}-{t}", 1
+            while name in names:
+                n += 1
+                name = f"{Path(path).stem}-{n}-{t}"
+            names.add(name)
+            keeps[k] = Path(a.keep) / name
+        for where in keeps:
+            prepare_keep(where)
+    # what "per action" counts: instructions on Cortex-M, CPU cycles on AVR (simavr)
+    units = {"cycles" if t == "avr" else "instructions" for t in targets}
+    unit = units.pop() if len(units) == 1 else "instructions (Cortex-M) / cycles (AVR)"
     results = []
-    for path in a.models:
-        for t in targets:
-            r = run_mcu(path, t, inputs, opt=a.opt, random_count=a.random, seed=a.seed)
-            if not results:  # the table's head once there is a row for it: a refusal prints only its error
-                print("| model | target | inputs | mismatches | flash B | RAM B | stack B | instructions (act) | (act_q) |")
-                print("|---|---|---|---|---|---|---|---|---|")
-            results.append(r)
-            print(f"| {path} | {t} | {sum(r['inputs'].values())} | {r['mismatches']} | {r['flash_bytes']} | "
-                  f"{r['ram_bytes']} | {r['stack_bytes']} | {r['instructions_per_inference']} | "
-                  f"{r.get('instructions_per_inference_q', '-')} |", flush=True)
+    for (path, t), keep in zip(runs, keeps):
+        r = run_mcu(path, t, inputs, opt=a.opt, random_count=a.random, seed=a.seed, progress=not a.quiet, keep=keep)
+        if not results:  # the table's head once there is a row for it: a refusal prints only its error
+            print(f"| model | target | inputs | mismatches | flash B | RAM B | stack B | {unit} (act) | (act_q) |")
+            print("|---|---|---|---|---|---|---|---|---|")
+        results.append(r)
+        q = per_action(r, "act_q")
+        print(f"| {path} | {t} | {sum(r['inputs'].values())} | {r['mismatches']} | {r['flash_bytes']} | "
+              f"{r['ram_bytes']} | {r['stack_bytes']} | {per_action(r)} | {'-' if q is None else q} |", flush=True)
+        if keep is not None:
+            print(f"kept in {keep}: the firmware sources, commands.txt and {len(r['kept']['builds'])} builds "
+                  f"(ELF, map file, inputs): {', '.join(r['kept']['builds'])}", file=sys.stderr)
     if a.json:
         _write_json(a.json, {"results": results})
     return 1 if any(r["mismatches"] for r in results) else 0
@@ -461,6 +477,10 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--seed", type=_positive, default=0)
     mc.add_argument("--opt", choices=("-Os", "-O2"), default="-Os", help="optimisation level (default -Os)")
     mc.add_argument("--json", default=None, metavar="FILE", help="write the results as JSON")
+    mc.add_argument("--keep", default=None, metavar="DIR",
+                    help="keep each run's firmware in DIR/MODEL-TARGET: the sources, the compiler commands, "
+                         "and every build's ELF, map file and compiled-in inputs")
+    mc.add_argument("--quiet", action="store_true", help="no progress bar")
     mc.set_defaults(func=cmd_mcu)
     return p
 

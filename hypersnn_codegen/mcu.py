@@ -19,9 +19,10 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -49,12 +50,48 @@ QEMU = "qemu-system-arm"
 WARNINGS = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 
 
+# the programs each target needs, and the Debian packages that provide them
+AVR_TOOLS = ("avr-gcc", "avr-nm", "avr-size", "simavr")
+ARM_TOOLS = (CC, "arm-none-eabi-nm", "arm-none-eabi-size", QEMU)
+AVR_PACKAGES = "gcc-avr avr-libc simavr"
+ARM_PACKAGES = "gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
+INPUT_KINDS = ("trace", "random", "edge")
+
+
 def _tool(name: str) -> str:
     path = shutil.which(name)
     if path is None:
-        raise HypersnnError(f"{name} not found: install gcc-arm-none-eabi and qemu-system-arm "
-                            "(bash scripts/setup-env.sh --mcu does)")
+        if name in AVR_TOOLS:
+            needs = f"the avr target needs the Debian packages {AVR_PACKAGES}"
+        else:
+            needs = f"the Cortex-M targets need the Debian packages {ARM_PACKAGES}"
+        raise HypersnnError(f"{name} not found: {needs} (bash scripts/setup-env.sh installs them)")
     return path
+
+
+def check_tools(target: str) -> None:
+    """Every program the target's build, run and measurement use, before any of them starts
+    (a missing emulator found after the builds would waste them)."""
+    for name in AVR_TOOLS if target == "avr" else ARM_TOOLS:
+        _tool(name)
+
+
+def parse_list(option: str, text: str, allowed) -> list[str]:
+    """A comma-separated --target or --inputs: at least one name, each one allowed, none
+    empty ("a,,b" is a typo, not two names) and none twice."""
+    names = [part.strip() for part in text.split(",")]
+    if names == [""]:
+        raise HypersnnError(f"{option} is empty: expected one or more of {', '.join(allowed)}")
+    seen: set[str] = set()
+    for name in names:
+        if not name:
+            raise HypersnnError(f"{option} {text!r}: an empty name between commas")
+        if name not in allowed:
+            raise HypersnnError(f"{option} {name!r}: expected one of {', '.join(allowed)}")
+        if name in seen:
+            raise HypersnnError(f"{option} {text!r}: {name} given twice")
+        seen.add(name)
+    return names
 
 
 def _run(cmd: list[str], what: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -71,7 +108,10 @@ def _run(cmd: list[str], what: str, timeout: float = 600) -> subprocess.Complete
 class Firmware:
     """One model exported into a build directory, built for one target in several modes."""
 
-    def __init__(self, model, name: str, target: str, opt: str = "-Os", workdir: str | None = None):
+    def __init__(self, model, name: str, target: str, opt: str = "-Os", workdir: str | None = None,
+                 keep: Path | None = None):
+        """keep: a directory to copy the firmware's sources into, and every build's ELF, map
+        file and compiled-in inputs (a subdirectory per build), as they are made."""
         from .codegen import AVR_MAX_TABLES, _environment, avr_table_problem, render, table_sizes, write_files
         from .resources import runtime_dir
 
@@ -104,6 +144,17 @@ class Firmware:
         (self.dir / "harness.c").write_text(harness)
         self.runtime = runtime_dir() / "mcu" / "cortex_m"
         self.fields = fields
+        self.keep = keep
+        self.kept: list[str] = []  # the builds copied to keep, by name
+        if keep is not None:
+            keep.mkdir(parents=True, exist_ok=True)
+            sources = [p for p in self.dir.iterdir() if p.is_file()]  # the model's headers and harness.c
+            if target != "avr":
+                sources += [self.runtime / "startup.c", *sorted(self.runtime.glob("*.ld"))]
+            for src in sources:
+                shutil.copy2(src, keep / src.name)
+            (keep / "commands.txt").write_text(
+                "# each build's compiler command; its -I directory held the build's hsnn_inputs.h\n")
 
     def _inputs(self, obs: np.ndarray, where: Path) -> None:
         bits = np.ascontiguousarray(np.asarray(obs, dtype=np.float32)).view(np.uint32)
@@ -114,10 +165,11 @@ class Firmware:
             f"static const uint32_t hsnn_inputs[{bits.shape[0]}][{bits.shape[1]}] HSNN_FLASH = {{\n{rows}\n}};\n")
 
     def build(self, mode: str, obs: np.ndarray, call: str | None = None, where: Path | None = None,
-              defines: list[str] | tuple = ()) -> Path:
+              defines: list[str] | tuple = (), keep_as: str | None = None) -> Path:
         """The firmware for `mode` with `obs` compiled in, built in `where` (a directory of
         its own, so that several builds can run at once; never the model's directory, where
-        the harness's #include "hsnn_inputs.h" would look first)."""
+        the harness's #include "hsnn_inputs.h" would look first). With a keep directory,
+        the build is copied to keep/keep_as."""
         where = where or (self.dir / "single")
         where.mkdir(exist_ok=True)
         self._inputs(obs, where)
@@ -139,7 +191,18 @@ class Firmware:
                    "-L", str(self.runtime), str(self.runtime / "startup.c"), str(self.dir / "harness.c"), "-lgcc",
                    "-Wl,--gc-sections", f"-Wl,-Map={elf.with_suffix('.map')}", "-o", str(elf)]
             _run(cmd, f"{CC} ({self.target}, {mode.lower()})")
+        if self.keep is not None and keep_as:
+            self._keep_build(elf, keep_as, cmd)
         return elf
+
+    def _keep_build(self, elf: Path, label: str, cmd: list[str]) -> None:
+        into = self.keep / label
+        into.mkdir(exist_ok=True)
+        for src in (elf, elf.with_suffix(".map"), elf.parent / "hsnn_inputs.h"):
+            shutil.copy2(src, into / src.name)
+        with open(self.keep / "commands.txt", "a") as fh:  # one thread per build appends one line
+            fh.write(f"{label}: {' '.join(cmd)}\n")
+        self.kept.append(label)
 
     def _check_avr_flash_reach(self, elf: Path) -> None:
         """Every table read through pgm_read_* (the model's and the inputs) must end in the
@@ -174,26 +237,39 @@ class Firmware:
 
     # ------------------------------------------------------------------ checks
 
-    def check(self, obs: np.ndarray, jobs: int | None = None) -> dict:
+    def batches(self, n: int) -> int:
+        """How many firmware builds and emulator runs check() makes for n inputs."""
+        return -(-n // self._batch_size())
+
+    def _batch_size(self) -> int:
+        return max(1, min(self.spec["batch"], self.input_bytes // (4 * max(self.model.n_inputs, 1))))
+
+    def check(self, obs: np.ndarray, jobs: int | None = None, label: str = "check", on_batch=None) -> dict:
         """Run the trace, act and act_q entries on every observation; count mismatches.
 
         Every trace value is compared, or, where the target sends digests (AVR), a
         64-bit digest of each trace field's values; the actions always as values. The
-        batches run `jobs` emulators at once (default: one per core)."""
-        batch = max(1, min(self.spec["batch"], self.input_bytes // (4 * max(self.model.n_inputs, 1))))
+        batches run `jobs` emulators at once (default: one per core); on_batch() is called
+        as each one finishes; label names the batches' builds (kept as label-0, ...)."""
+        batch = self._batch_size()
         chunks = [obs[start:start + batch] for start in range(0, len(obs), batch)]
         jobs = max(1, min(jobs or os.cpu_count() or 1, len(chunks)))
         with ThreadPoolExecutor(jobs) as pool:
-            results = list(pool.map(self._check_batch, range(len(chunks)), chunks))
+            futures = [pool.submit(self._check_batch, f"{label}-{k}", chunk) for k, chunk in enumerate(chunks)]
+            for done in as_completed(futures):
+                done.result()  # the first failure stops here
+                if on_batch is not None:
+                    on_batch()
+            results = [f.result() for f in futures]
         return {"inputs": int(len(obs)), "mismatches": sum(r[0] for r in results),
                 "fields": sorted(set().union(*(r[1] for r in results)))}
 
-    def _check_batch(self, k: int, chunk: np.ndarray) -> tuple[int, set]:
+    def _check_batch(self, label: str, chunk: np.ndarray) -> tuple[int, set]:
         from .verify import as_integers, flatten
 
-        where = self.dir / f"batch{k}"
+        where = self.dir / label
         where.mkdir(exist_ok=True)
-        records = self.run(self.build("CHECK", chunk, where=where))
+        records = self.run(self.build("CHECK", chunk, where=where, keep_as=label))
         if len(records) != len(chunk):
             raise HypersnnError(f"{self.target}: expected {len(chunk)} results, got {len(records)}")
         got = np.array(records, dtype=np.uint64).view(np.int64)
@@ -229,7 +305,8 @@ class Firmware:
         log, counted between the two marker calls) or CPU cycles (AVR, Timer1), and the
         stack it used."""
         call = {"act": "hsnn_measure_act(o)", "act_q": "hsnn_measure_act_q(xq)", "none": "0"}[entry]
-        elf = self.build("MEASURE", obs[:1], call, defines=["HSNN_MEASURE_Q"] if entry == "act_q" else [])
+        elf = self.build("MEASURE", obs[:1], call, defines=["HSNN_MEASURE_Q"] if entry == "act_q" else [],
+                         keep_as=f"measure-{entry}")
         if self.target == "avr":
             r, stack, cycles = self.run(elf)[0]
             base = 0
@@ -269,9 +346,9 @@ class Firmware:
         def library(elf):  # the compiler runtime's code: input sections from its archives
             return library_bytes(elf.with_suffix(".map").read_text())
 
-        with_model = self.build("SIZE", obs[:1])
+        with_model = self.build("SIZE", obs[:1], keep_as="size")
         (f1, r1), lib1 = size(with_model), library(with_model)
-        without = self.build("BASE", obs[:1])
+        without = self.build("BASE", obs[:1], keep_as="base")
         (f0, r0), lib0 = size(without), library(without)
         return {"flash_bytes": f1 - f0, "ram_bytes": r1 - r0, "library_flash_bytes": lib1 - lib0}
 
@@ -354,38 +431,83 @@ def observations(model, kind: str, episodes_steps: int = 500, random_count: int 
 
 
 def run_mcu(path: str, target: str, inputs: list[str], opt: str = "-Os", random_count: int = 10_000,
-            seed: int = 0) -> dict:
+            seed: int = 0, progress: bool = False, keep: Path | None = None) -> dict:
+    """Check and measure one model on one target. progress: a bar on stderr over the
+    firmware builds and emulator runs; keep: the directory to keep the builds in
+    (Firmware's keep). Per action, `unit` says what is counted: "instructions" on
+    Cortex-M, "cycles" on AVR, under the keys <unit>_per_inference and, for an integer
+    model's act_q entry, <unit>_per_inference_q."""
+    from tqdm.auto import tqdm
+
     from .checkpoint import build_model, read
     from .codegen import default_name
-
     from .evaluate import classifier_data, is_classifier
 
+    check_tools(target)
     ck = read(path)
     model = build_model(ck)
     # a classifier's "trace" is the start of its test set (there is no episode to run)
     samples = classifier_data(ck, where=str(path)).x_test if is_classifier(ck["task"]) else None
-    fw = Firmware(model, default_name(path), target, opt)
+    fw = Firmware(model, default_name(path), target, opt, keep=keep)
     t0 = time.perf_counter()
     result = {"model": str(path), "target": target, "opt": opt, "config": ck["config"], "task": ck["task"]}
-    checks = {}
-    for kind in inputs:
-        obs = observations(model, kind, random_count=random_count, seed=seed, env_id=ck["task"], samples=samples)
-        checks[kind] = fw.check(obs)
-    result["inputs"] = {k: v["inputs"] for k, v in checks.items()}
-    result["mismatches"] = sum(v["mismatches"] for v in checks.values())
-    result["mismatched_fields"] = sorted({f for v in checks.values() for f in v["fields"]})
-    probe = observations(model, "trace", episodes_steps=1, env_id=ck["task"], seed=seed, samples=samples)
-    result.update(fw.sizes(probe))
-    # AVR: CPU cycles (simavr has no instruction trace we count); Cortex-M: instructions
+    obs = {kind: observations(model, kind, random_count=random_count, seed=seed, env_id=ck["task"], samples=samples)
+           for kind in inputs}
+    integer = model.kind == "integer"
+    # AVR: CPU cycles (simavr has no instruction trace we count), with a calibration build
+    # for the timer around the call; Cortex-M: instructions
     unit = "cycles" if target == "avr" else "instructions"
-    m = fw.instructions(probe, "act")
-    result["instructions_per_inference"] = m[unit]
-    result["unit"] = unit
-    result["stack_bytes"] = result["stack_bytes_act"] = m["stack_bytes"]
-    if model.kind == "integer":
-        q = fw.instructions(probe, "act_q")
-        result["instructions_per_inference_q"] = q[unit]
-        result["stack_bytes_q"] = q["stack_bytes"]
-        result["stack_bytes"] = max(result["stack_bytes"], q["stack_bytes"])
+    measures = (2 if integer else 1) * (2 if target == "avr" else 1)
+    builds = sum(fw.batches(len(o)) for o in obs.values()) + 2 + measures  # + the two size builds
+    with tqdm(total=builds, desc=f"{Path(path).name} on {target}", unit="build", disable=not progress,
+              leave=False, dynamic_ncols=True, file=sys.stderr) as bar:
+        checks = {kind: fw.check(o, label=f"check-{kind}", on_batch=lambda: bar.update(1)) for kind, o in obs.items()}
+        result["inputs"] = {k: v["inputs"] for k, v in checks.items()}
+        result["mismatches"] = sum(v["mismatches"] for v in checks.values())
+        result["mismatched_fields"] = sorted({f for v in checks.values() for f in v["fields"]})
+        probe = observations(model, "trace", episodes_steps=1, env_id=ck["task"], seed=seed, samples=samples)
+        bar.set_postfix_str("flash and RAM")
+        result.update(fw.sizes(probe))
+        bar.update(2)
+        bar.set_postfix_str(unit)
+        m = fw.instructions(probe, "act")
+        bar.update(measures // (2 if integer else 1))
+        result[f"{unit}_per_inference"] = m[unit]
+        result["unit"] = unit
+        result["stack_bytes"] = result["stack_bytes_act"] = m["stack_bytes"]
+        if integer:
+            q = fw.instructions(probe, "act_q")
+            bar.update(measures // 2)
+            result[f"{unit}_per_inference_q"] = q[unit]
+            result["stack_bytes_q"] = q["stack_bytes"]
+            result["stack_bytes"] = max(result["stack_bytes"], q["stack_bytes"])
+    if keep is not None:
+        result["kept"] = {"dir": str(keep), "builds": sorted(fw.kept)}
     result["wall_time_s"] = round(time.perf_counter() - t0, 2)
     return result
+
+
+def per_action(result: dict, entry: str = "act") -> int | None:
+    """One result's count per action of the entry ("act" or "act_q"), in result["unit"];
+    also from results written before the AVR count had its own key (it was under
+    instructions_per_inference whatever the unit)."""
+    suffix = "_q" if entry == "act_q" else ""
+    return result.get(f"{result.get('unit', 'instructions')}_per_inference{suffix}",
+                      result.get(f"instructions_per_inference{suffix}"))
+
+
+KEEP_MARK = ".hypersnn-mcu-keep"  # marks a directory `mcu --keep` made, which a later run may replace
+
+
+def prepare_keep(where: Path) -> None:
+    """An empty directory for one run's kept builds: made, or emptied if an earlier
+    `mcu --keep` made it; anything else there is the user's and is refused."""
+    if where.is_symlink() or (where.exists() and not where.is_dir()):
+        raise HypersnnError(f"--keep: {where} exists and is not a directory")
+    if where.exists() and any(where.iterdir()):
+        if not (where / KEEP_MARK).is_file():
+            raise HypersnnError(f"--keep: {where} is not empty and was not made by mcu --keep; "
+                                "give another directory")
+        shutil.rmtree(where)
+    where.mkdir(parents=True, exist_ok=True)
+    (where / KEEP_MARK).write_text("made by hypersnn-codegen mcu --keep; a later run replaces this directory\n")
