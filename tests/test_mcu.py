@@ -4,6 +4,7 @@ qemu-system-arm (scripts/setup-env.sh installs them)."""
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +28,7 @@ def test_shipped_models_bit_exact_on_target(target, tmp_path):
     out = tmp_path / "mcu.json"
     r = run_cli("mcu", *MODELS, "--target", target, "--random", "1000", "--json", out)
     assert r.returncode == 0, r.stderr + r.stdout
+    assert "| instructions (act) | (act_q) |" in r.stdout.splitlines()[0]
     results = json.loads(out.read_text())["results"]
     assert len(results) == len(MODELS)
     for res in results:
@@ -155,10 +157,13 @@ def test_shipped_models_bit_exact_on_avr(tmp_path):
     out = tmp_path / "avr.json"
     r = run_cli("mcu", MODELS[0], MODELS[1], "--target", "avr", "--random", "1000", "--json", out)
     assert r.returncode == 0, r.stderr + r.stdout
+    head = r.stdout.splitlines()[0]  # AVR counts CPU cycles, and the table and the JSON keys say so
+    assert "| cycles (act) | (act_q) |" in head and "instructions" not in head
     for res in json.loads(out.read_text())["results"]:
         assert res["mismatches"] == 0 and res["inputs"]["trace"] == 500 and res["inputs"]["random"] == 1000
         assert res["inputs"]["edge"] > 1000
-        assert res["unit"] == "cycles" and res["instructions_per_inference"] > res["instructions_per_inference_q"] > 0
+        assert res["unit"] == "cycles" and res["cycles_per_inference"] > res["cycles_per_inference_q"] > 0
+        assert not any(key.startswith("instructions") for key in res)
 
 
 @pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m4f"])
@@ -281,3 +286,164 @@ def test_trace_inputs_are_500_closed_loop_steps_across_episodes():
     _, steps = run_episodes(m.act_batch, "Acrobot-v1", 1, 0, 500, on_step=lambda o, a: first.append(o))
     assert steps < 500
     assert np.array_equal(trace[:steps], np.concatenate(first))
+
+
+def _main(*args):
+    """The CLI in this process (for refusals that come before any build): exit status,
+    stdout, stderr lines."""
+    import contextlib
+    import io
+
+    from hypersnn_codegen.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in args])
+    return code, out.getvalue(), err.getvalue().strip().splitlines()
+
+
+@pytest.mark.parametrize("option,value", [("--target", ""), ("--target", " , "), ("--target", "cortex-m4f,,avr"),
+                                          ("--target", "avr,avr"), ("--inputs", ""), ("--inputs", "trace,,edge"),
+                                          ("--inputs", "edge,trace,edge")])
+def test_mcu_refuses_an_empty_or_repeated_target_or_input_kind(option, value, tmp_path):
+    """An empty list checked nothing and exited 0; an empty name between commas is a typo,
+    not a shorter list; a name twice would run twice. One line, exit 2, nothing written."""
+    out = tmp_path / "r.json"
+    code, stdout, err = _main("mcu", MODELS[0], option, value, "--json", out)
+    assert code == 2 and stdout == "" and len(err) == 1 and option in err[0], err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("target,packages", [
+    ("avr", "gcc-avr avr-libc simavr"),
+    ("cortex-m0plus", "gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm")])
+def test_a_missing_toolchain_names_the_targets_debian_packages(target, packages, tmp_path, monkeypatch):
+    """Before any build: the packages of the target's own toolchain and the real setup
+    command (there is no `setup-env.sh --mcu`)."""
+    monkeypatch.setenv("PATH", str(tmp_path))  # no compiler, no emulator
+    code, stdout, err = _main("mcu", MODELS[0], "--target", target)
+    assert code == 2 and stdout == "" and len(err) == 1, err
+    assert f"Debian packages {packages} (bash scripts/setup-env.sh installs them)" in err[0] and "--mcu" not in err[0]
+
+
+def test_mcu_keep_copies_every_build_and_names_it_with_a_progress_bar(tmp_path):
+    """--keep DIR: the firmware sources, the compiler commands and every build (ELF, map
+    file, inputs) in DIR/MODEL-TARGET, named on stderr; a progress bar over the builds
+    unless --quiet; a second run replaces the directory it made, and a directory of the
+    user's is refused before anything is built."""
+    keep = tmp_path / "keep"
+    r = run_cli("mcu", MODELS[0], "--target", "cortex-m0plus", "--inputs", "trace", "--keep", keep)
+    assert r.returncode == 0, r.stderr + r.stdout
+    kept = keep / "snn8-hdc-cortex-m0plus"
+    builds = ["base", "check-trace-0", "measure-act", "measure-act_q", "size"]
+    assert sorted(p.name for p in kept.iterdir() if p.is_dir()) == builds
+    for build in builds:
+        elf = next((kept / build).glob("*.elf"))
+        assert elf.read_bytes()[:4] == b"\x7fELF"
+        assert elf.with_suffix(".map").stat().st_size > 0 and (kept / build / "hsnn_inputs.h").is_file()
+    for source in ("harness.c", "snn8_hdc.h", "hypersnn_runtime.h", "startup.c", "microbit.ld", "sections.ld"):
+        assert (kept / source).is_file(), source
+    commands = (kept / "commands.txt").read_text()
+    assert all(f"{b}: " in commands for b in builds) and "-mcpu=cortex-m0plus" in commands
+    assert f"kept in {kept}" in r.stderr and ", ".join(builds) in r.stderr
+    assert "snn8-hdc.pt on cortex-m0plus:" in r.stderr  # the progress bar
+
+    (kept / "check-trace-0" / "stale.elf").write_bytes(b"")
+    r = run_cli("mcu", MODELS[0], "--target", "cortex-m0plus", "--inputs", "trace", "--keep", keep, "--quiet")
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert "on cortex-m0plus:" not in r.stderr and not (kept / "check-trace-0" / "stale.elf").exists()
+
+    mine = tmp_path / "mine"
+    (mine / "snn8-hdc-avr").mkdir(parents=True)
+    (mine / "snn8-hdc-avr" / "notes.txt").write_text("the user's")
+    code, stdout, err = _main("mcu", MODELS[0], "--target", "avr", "--keep", mine)
+    assert code == 2 and stdout == "" and len(err) == 1 and "not made by mcu --keep" in err[0], err
+    assert (mine / "snn8-hdc-avr" / "notes.txt").read_text() == "the user's"
+
+
+def _make(*args, path=None, timeout=300):
+    import os
+    import subprocess
+
+    env = dict(os.environ, PATH=path or os.environ["PATH"])
+    return subprocess.run(["make", "-s", "-C", str(ROOT / "examples/firmware"), *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def _hypersnn():
+    import sys
+    from pathlib import Path
+
+    return Path(sys.executable).parent / "hypersnn-codegen"
+
+
+def test_example_firmware_rebuilds_when_model_is_switched_or_changed(tmp_path):
+    """The export reruns when MODEL= names another file, also an older one (it ran only
+    when the model was newer than the last export: the previous policy was built), and
+    when the file's bytes change under an old date; not when nothing changed."""
+    import os
+    import shutil as sh
+
+    from hypersnn_codegen.codegen import export
+
+    if shutil.which("make") is None:
+        pytest.fail("make is required (bash scripts/setup-env.sh installs it)")
+    build, header = tmp_path / "build", tmp_path / "build" / "policy" / "policy.h"
+    a, b = ROOT / "examples/cartpole/snn8-hdc.pt", ROOT / "examples/cartpole/snn8.pt"
+
+    def exported(model):  # the header an export of the model's file as it is now gives
+        export(str(model), str(tmp_path / "expected"), "policy")
+        return (tmp_path / "expected" / "policy.h").read_text()
+
+    def build_with(model):
+        r = _make(f"BUILD={build}", f"MODEL={model}", f"HYPERSNN={_hypersnn()}", "all")
+        assert r.returncode == 0, r.stderr + r.stdout
+        return header.stat().st_mtime_ns, (build / "firmware.elf").stat().st_mtime_ns
+
+    first = build_with(a)
+    assert header.read_text() == exported(a)
+    second = build_with(b)
+    assert header.read_text() == exported(b) != exported(a) and second[0] != first[0] and second[1] != first[1]
+    assert build_with(b) == second  # the same model: no export, no link
+
+    model = tmp_path / "model.pt"  # the same path, other bytes, an old date
+    sh.copyfile(a, model)
+    os.utime(model, ns=(1_000_000_000, 1_000_000_000))
+    build_with(model)
+    from_a = header.read_text()
+    assert from_a == exported(model)
+    sh.copyfile(b, model)
+    os.utime(model, ns=(1_000_000_000, 1_000_000_000))
+    build_with(model)
+    assert header.read_text() == exported(model) != from_a
+
+
+def test_example_firmware_refuses_a_policy_of_another_shape_at_compile_time(tmp_path):
+    """An Acrobot policy (6 inputs, 3 actions) in the CartPole board (4 sensors, 2 actions)
+    would leave two inputs uninitialised: the compile fails, the message names both checks."""
+    r = _make(f"BUILD={tmp_path}", f"MODEL={ROOT / 'examples/acrobot/snn8-hdc.pt'}", f"HYPERSNN={_hypersnn()}", "all")
+    assert r.returncode != 0
+    assert "policy_N_INPUTS_must_equal_BOARD_N_SENSORS" in r.stderr, r.stderr
+    assert "policy_N_ACTIONS_must_equal_BOARD_N_ACTIONS" in r.stderr
+    assert not (tmp_path / "firmware.elf").exists()
+
+
+def test_example_firmware_finds_the_venv_tool_or_says_how_to_get_it(tmp_path):
+    """Without HYPERSNN= and without hypersnn-codegen on PATH (after the README's setup it
+    is only in the repository's .venv): the Makefile uses the .venv's; with neither it says
+    what to do in one line instead of make's Error 127."""
+    import os
+
+    path = os.pathsep.join(d for d in os.environ["PATH"].split(os.pathsep)
+                           if d and not (Path(d) / "hypersnn-codegen").exists())
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    (venv / "bin" / "hypersnn-codegen").symlink_to(_hypersnn())
+    r = _make(f"BUILD={tmp_path / 'a'}", f"VENV={venv}", "all", path=path)
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert (tmp_path / "a" / "policy" / "policy.h").is_file()
+    r = _make(f"BUILD={tmp_path / 'b'}", f"VENV={tmp_path / 'none'}", "all", path=path)
+    assert r.returncode != 0 and "Error 127" not in r.stderr
+    first = r.stderr.splitlines()[0]
+    assert first.startswith("hypersnn-codegen not found") and "bash scripts/setup-env.sh" in first \
+        and "HYPERSNN=" in first, r.stderr

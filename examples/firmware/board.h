@@ -6,10 +6,18 @@
 #ifndef BOARD_H
 #define BOARD_H
 
+/* The board's sensor vector and actuator commands: for your board, the numbers of the
+ * Gymnasium task its policy is trained on (this one: CartPole-v1's 4 observations and 2
+ * actions). main.c refuses to compile with a policy of another shape, which would leave
+ * sensors unread or never use some actions. */
+#define BOARD_N_SENSORS 4
+#define BOARD_N_ACTIONS 2
+
 void board_init(void);
-/* Fills obs with the current sensor vector; returns 0 when the control loop should stop
+/* Fills obs[0 .. BOARD_N_SENSORS - 1] with the current sensor vector; returns 0 when the control loop should stop
  * (a real board returns 1 forever, typically after waiting for the next control tick). */
 int board_read_sensors(float *obs);
+/* action: 0 .. BOARD_N_ACTIONS - 1 */
 void board_apply_action(int action);
 /* Called once when the loop ends. */
 void board_finish(void);

@@ -9,6 +9,12 @@
 #include "board.h"
 #include "policy.h"
 
+/* The policy must fit the board: as many inputs as the board has sensors, as many actions
+ * as it can apply. Checked when compiling (C99 has no _Static_assert: an array type of
+ * negative size is an error, and the compiler's message names the array, so the check). */
+typedef char policy_N_INPUTS_must_equal_BOARD_N_SENSORS[POLICY_N_INPUTS == BOARD_N_SENSORS ? 1 : -1];
+typedef char policy_N_ACTIONS_must_equal_BOARD_N_ACTIONS[POLICY_N_ACTIONS == BOARD_N_ACTIONS ? 1 : -1];
+
 int main(void)
 {
     float obs[POLICY_N_INPUTS];
