@@ -316,8 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "training stops early once the teacher is solved)")
     t.add_argument("--T", type=_whole(1, 64), default=1, help="SNN time steps (default 1)")
     t.add_argument("--quick", action="store_true",
-                   help="smoke-test budget (a few short rounds and episodes) to check the pipeline; "
-                        "not for real models")
+                   help="smoke-test budget to check the pipeline in about a minute on any task (the teacher "
+                        "capped at a few thousand DQN steps, --timesteps included; a few short rounds; episodes of "
+                        "at most 200 steps); its model is not for real use (metadata budget: quick)")
     t.add_argument("--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=cmd_train)
 
