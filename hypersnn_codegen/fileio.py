@@ -120,14 +120,13 @@ def write_json(path, data, what: str | None = None) -> Path:
 def write_set(files: dict[str, bytes | str], out_dir: str | os.PathLike, commit: str,
               what: str | None = "--out") -> list[Path]:
     """Write `files` ({bare file name: contents}) into out_dir as one set whose commit
-    file is renamed last (module docstring). Returns the paths, commit file last."""
+    file is renamed last (module docstring). Returns the paths, in the order of `files`."""
     if commit not in files or any(not _bare(n) for n in files):
         raise ValueError("write_set: bare file names, the commit file among them")
     out = Path(out_dir)
     created: list[Path] = []
     stage = None
-    renamed: list[str] = []  # support files moved into place, in order
-    committed = False
+    staged = renamed = committed = False
     try:
         created = _make_dirs(out, output=True)
         with _DirLock(out) as locked:
@@ -138,14 +137,15 @@ def write_set(files: dict[str, bytes | str], out_dir: str | os.PathLike, commit:
                 with _open_new(stage / name) as fh:
                     _write(fh, text)
             _fsync_dir(stage)
+            staged = True
             _pause("staged")
             for name in [n for n in files if n != commit]:
                 if _same_file_contents(out / name, stage / name):
                     os.unlink(stage / name)  # already in place: nothing to replace
                     continue
-                _keep_old(out / name, stage)
+                _keep_old(out / name, stage)  # recorded before the rename, so _undo finds it
                 os.replace(stage / name, out / name)
-                renamed.append(name)
+                renamed = True
                 _pause("support")
             if renamed:
                 _fsync_dir(out)  # the support files are durable before the commit file moves
@@ -153,10 +153,12 @@ def write_set(files: dict[str, bytes | str], out_dir: str | os.PathLike, commit:
             committed = True
             _fsync_dir(out)
             shutil.rmtree(stage, ignore_errors=True)
-        return [out / n for n in files if n != commit] + [out / commit]
+        return [out / n for n in files]
     except BaseException as e:
+        # an interrupt right after the commit rename: the staged commit file is gone
+        committed = committed or (staged and not os.path.lexists(stage / commit))
         if stage is not None:
-            if committed or _undo(out, stage, renamed):
+            if committed or _undo(out, stage):
                 shutil.rmtree(stage, ignore_errors=True)  # else it stays for the next writer to undo
         if not committed:
             _remove_dirs(created)
@@ -291,7 +293,7 @@ def _clean_stale(directory: Path) -> None:
         if name.startswith(TEMP_PREFIX):
             _unlink_quiet(p)
         elif name.startswith(STAGE_PREFIX) and p.is_dir() and not p.is_symlink():
-            if _stage_committed(p) or _undo(directory, p, None):
+            if _stage_committed(p) or _undo(directory, p):
                 shutil.rmtree(p, ignore_errors=True)
 
 
@@ -303,14 +305,12 @@ def _stage_committed(stage: Path) -> bool:
         return True
 
 
-def _undo(out: Path, stage: Path, renamed: list[str] | None) -> bool:
-    """Put back the support files an uncommitted stage replaced; True when all went back.
-    renamed: the names moved into place (None: every name the stage recorded)."""
+def _undo(out: Path, stage: Path) -> bool:
+    """Put back the support files an uncommitted stage replaced, from its records (a record
+    whose rename did not happen puts back the same file); True when all went back."""
     old, added = stage / _OLD, stage / _ADDED
-    if renamed is None:
-        renamed = sorted(set(_listdir(old)) | set(_listdir(added)))
     ok = True
-    for name in reversed(renamed):
+    for name in sorted(set(_listdir(old)) | set(_listdir(added))):
         try:
             if os.path.lexists(old / name):
                 os.replace(old / name, out / name)

@@ -285,6 +285,23 @@ def test_an_interrupt_between_the_renames_puts_the_old_runtime_back(tmp_path, mo
     assert tree(d) == old
 
 
+def test_an_interrupt_just_after_the_commit_keeps_the_new_set(tmp_path, monkeypatch, capsys):
+    """Ctrl-C once NAME.h is renamed: undoing the runtime header then would pair the new
+    NAME.h with the old runtime; the new set stays."""
+    d = tmp_path / "c"
+    _old_set(d)
+    real = os.replace
+
+    def interrupted_after(src, dst, *a, **k):
+        real(src, dst, *a, **k)
+        if Path(dst).name == "snn8_hdc.h":
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "replace", interrupted_after)
+    assert run_main(capsys, *_export_out(d))[0] == 130
+    assert _is_new_set(tree(d)) and not [n for n in os.listdir(d) if n.startswith(".")]
+
+
 def _paused_export(d: Path, step: str) -> subprocess.Popen:
     env = dict(os.environ, **{fileio.PAUSE_ENV: step})
     p = subprocess.Popen([*CLI, "export", str(EXAMPLE), "--out", str(d)], env=env, stderr=subprocess.PIPE,
