@@ -81,12 +81,13 @@ def _whole(low: int, high: int):
     """An argparse type: a whole number in low..high, the bound stated in its message (the
     same bound the command checks later)."""
     def parse(text: str) -> int:
+        shown = text if len(text) <= 40 else text[:40] + "..."  # a 5000-digit number is not echoed
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number in {low}..{high}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected a whole number in {low}..{high}, got {shown!r}") from None
         if not low <= v <= high:
-            raise argparse.ArgumentTypeError(f"expected a whole number in {low}..{high}, got {v}")
+            raise argparse.ArgumentTypeError(f"expected a whole number in {low}..{high}, got {shown}")
         return v
 
     parse.__name__ = f"whole number in {low}..{high}"
@@ -98,7 +99,7 @@ _episodes = _whole(1, MAX_EPISODES)
 _steps = _whole(1, MAX_STEPS)
 
 
-def _positive(text: str) -> int:
+def _positive(text: str) -> int:  # the mcu options' type (0 and up, no upper bound)
     try:
         v = int(text)
     except ValueError:

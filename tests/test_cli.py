@@ -213,3 +213,9 @@ def test_an_option_value_starting_with_a_dash(tmp_path, capsys, example_model_pa
     err = _main_error(capsys, "export", example_model_path, "--out", tmp_path / "c", "--name=--")
     assert "invalid --name '--': a model name must be a C identifier" in err, err
     assert not (tmp_path / "c").exists()
+
+
+def test_a_huge_number_is_not_echoed_whole(capsys):
+    for digits in (3000, 5000):  # in range of int(), and beyond its 4300-digit limit
+        err = _main_error(capsys, "evaluate", "m.pt", "--seed", "9" * digits)
+        assert "0..4294967295" in err and len(err) < 200, err[:300]
