@@ -22,20 +22,22 @@ results): a sequence of renames cannot replace two files atomically, so the set 
 3. the commit file is renamed into place: from this rename on, the new set is there;
 4. the staging directory is removed.
 
-Guarantee. A failure that raises (a full disk, a read-only file system, Ctrl-C) at any
-step leaves the directory as it was: the renamed support files are put back from `.old/`
-(or removed, when `.added/` says they were new) and the stage is removed. A crash
-(kill -9, power loss) leaves the commit file either old or new, whole; a new commit file
-always has its new support files beside it (they were renamed, and fsynced, first). Only
-a crash during step 2 - which renames something only when the support files differ - can
-leave an old commit file beside new support files; the next `write_set` into that
-directory first undoes it: a stale stage that still holds files other than `.old/` and
-`.added/` was not committed, so its `.old/` files go back and its `.added/` names are
-removed; then every stale stage is deleted. A stage is stale when nobody holds the
-directory's lock: every writer holds an flock on the target directory while it has a
-temporary file or stage there (the kernel drops the lock of a killed process), so two
-writers never clean up each other's work. Where a file system has no flock, the writer
-works without the lock and leaves stale stages alone.
+Guarantee. A failure that raises (a full disk, a read-only file system, Ctrl-C) before
+the commit rename leaves the directory as it was: the renamed support files are put back
+from `.old/` (or removed, when `.added/` says they were new) and the stage is removed;
+after it, the new set stays. A crash (kill -9, power loss) leaves the commit file either
+old or new, whole; a new commit file always has its new support files beside it (they
+were renamed, and fsynced, first). Only during step 2 - which renames something only when
+the support files differ, i.e. after a tool upgrade - can a reader, or a crash, see the
+old commit file beside new support files. The next writer into that directory
+(write_set or write_file) first undoes such a crash: a stale stage that still holds files
+other than `.old/` and `.added/` was not committed, so its `.old/` files go back and its
+`.added/` names are removed; then every stale stage and temporary file is deleted. A stage
+is stale when nobody holds the directory's lock: every writer holds an flock on the
+target directory while it has a temporary file or stage there (the kernel drops the lock
+of a killed process), so writers into one directory take turns and never clean up each
+other's work. Where a file system has no flock, the writer works without the lock and
+leaves stale files alone.
 
 Errors: every OSError becomes one HypersnnError naming the user's path and the system's
 reason (strerror), via `os_error`; nothing is left behind (the temporary file, the stage
