@@ -27,7 +27,9 @@ PACKAGES = ("hypersnn-codegen", "torch", "numpy", "gymnasium", "stable-baselines
 # The external tools a script may run, by the name the record uses.
 TOOLS = {"gcc": ["gcc", "--version"], "clang": ["clang", "--version"],
          "arm-none-eabi-gcc": ["arm-none-eabi-gcc", "--version"], "avr-gcc": ["avr-gcc", "--version"],
-         "qemu-system-arm": ["qemu-system-arm", "--version"], "simavr": ["simavr", "--version"]}
+         "qemu-system-arm": ["qemu-system-arm", "--version"],
+         # simavr has no --version; its Debian package has one
+         "simavr": ["dpkg-query", "-W", "-f=simavr ${Version}\n", "simavr"]}
 
 
 def _git(*args: str) -> str:
@@ -45,6 +47,8 @@ def _tool_version(argv: list[str]) -> str | None:
         r = subprocess.run(argv, capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.TimeoutExpired):
         return None
+    if r.returncode != 0:
+        return None  # not installed, or no way to ask: recorded as unknown rather than as an error text
     lines = (r.stdout or r.stderr).strip().splitlines()
     return lines[0].strip() if lines else None
 
