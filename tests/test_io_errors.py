@@ -337,6 +337,29 @@ def test_kill_9_leaves_a_consistent_set_and_the_next_export_cleans_up(tmp_path, 
     assert _is_new_set(after) and sorted(after) == sorted(old)
 
 
+def test_a_live_writers_stage_is_not_cleaned_up(tmp_path):
+    """Two exports into one directory take turns (the directory's flock): the second waits
+    and leaves the first one's stage alone; once the first is gone, it cleans up and writes."""
+    d = tmp_path / "c"
+    _old_set(d)
+    first = _paused_export(d, "staged")
+    (stage,) = [n for n in os.listdir(d) if n.startswith(fileio.STAGE_PREFIX)]
+    second = subprocess.Popen([*CLI, "export", str(EXAMPLE), "--out", str(d)], stderr=subprocess.PIPE, text=True,
+                              stdout=subprocess.DEVNULL)
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):
+            second.wait(timeout=20)  # waits for the lock (the import takes a few seconds)
+        assert stage in os.listdir(d)
+        _kill(first)
+        assert second.wait(timeout=120) == 0, second.stderr.read()
+    finally:
+        if second.poll() is None:
+            second.kill()
+        second.wait()
+        second.stderr.close()
+    assert _is_new_set(tree(d)) and not [n for n in os.listdir(d) if n.startswith(".")]
+
+
 def test_recovery_restores_the_old_runtime_before_anything_else(tmp_path, monkeypatch, capsys):
     """After a kill between the renames, the next export undoes the stale stage first: if it
     fails too, the directory holds the complete old set again."""
