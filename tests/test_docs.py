@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import energy_report  # noqa: E402
 import reproduce_results  # noqa: E402
 import robustness_report  # noqa: E402
-from provenance import FIELDS  # noqa: E402
+from provenance import FIELDS, stamp  # noqa: E402
 from shipped import CLASSIFIER_DIRS, TASK_DIRS, models_of  # noqa: E402
 
 from hypersnn_codegen.report import (PAPER_ENERGY_PRINTED, PAPER_HEADLINE, PAPER_HEADLINE_PRINTED,  # noqa: E402
@@ -85,6 +85,17 @@ def test_every_record_says_where_it_came_from(path):
         assert "afterwards from git log" in prov["recorded"]
     else:
         assert prov["versions"]["python"] and prov["versions"]["hypersnn-codegen"]
+
+
+def test_stamp_adds_the_provenance_and_keeps_the_record(tmp_path):
+    path = tmp_path / "record.json"
+    path.write_text(json.dumps({"results": [1, 2]}))
+    stamp(path, "hypersnn-codegen report m.pt --format json", "benchmarks/energy_report.py", tools=("gcc",))
+    record = json.loads(path.read_text())
+    assert record["results"] == [1, 2]
+    prov = record["provenance"]
+    assert re.fullmatch(r"[0-9a-f]{40}(-dirty)?", prov["commit"]) and prov["command"].endswith("--format json")
+    assert prov["versions"]["torch"] and prov["versions"]["python"] and "gcc" in prov["versions"]
 
 
 def test_results_hold_one_copy_of_each_record_and_no_cache():
