@@ -181,7 +181,9 @@ def test_readme_rewards_and_mlp_gaps_are_the_records():
     table = readme.split("| task (cap) |")[1].split("\n\n")[0]
     quoted = re.findall(r"-?\d+\.\d\d ± \d+\.\d\d", table)
     assert quoted and set(quoted) <= ours
-    for task, mine, paper in reproduce_results.mlp_vs_paper(records):
+    rows = [line.split(" | ") for line in table.splitlines()[2:]]
+    for (task, mine, paper), row in zip(reproduce_results.mlp_vs_paper(records), rows, strict=True):
+        assert row[0].startswith("| " + task.split("-")[0]) and row[3] == f"{paper:g}", row  # the paper's MLP
         if mine != paper:
             assert f"{task.split('-')[0]} {100 * (mine - paper) / abs(paper):+.1f}%" in readme
 
