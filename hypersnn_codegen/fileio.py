@@ -47,7 +47,6 @@ and any directories this write created are removed).
 from __future__ import annotations
 
 import errno
-import fcntl
 import json
 import os
 import secrets
@@ -59,6 +58,11 @@ from typing import BinaryIO, Callable, Union
 
 from .errors import HypersnnError
 
+try:
+    import fcntl
+except ImportError:  # no flock (Windows): writers work unlocked and leave stale files alone
+    fcntl = None
+
 TEMP_PREFIX = ".hypersnn-tmp-"
 STAGE_PREFIX = ".hypersnn-stage-"
 _OLD, _ADDED = ".old", ".added"  # in a stage: what the renamed support files replaced
@@ -66,6 +70,8 @@ _OLD, _ADDED = ".old", ".added"  # in a stage: what the renamed support files re
 # sleep at that step, so a test can kill it there (steps: "staged", "support", "written").
 PAUSE_ENV = "HYPERSNN_TEST_PAUSE_AT"
 
+_O_DIRECTORY = getattr(os, "O_DIRECTORY", 0)
+_O_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
 Data = Union[bytes, str, Callable[[BinaryIO], None]]
 
 
@@ -266,8 +272,10 @@ class _DirLock:
         self.directory, self.fd = directory, None
 
     def __enter__(self) -> bool:
+        if fcntl is None:
+            return False
         try:
-            self.fd = os.open(self.directory, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+            self.fd = os.open(self.directory, os.O_RDONLY | _O_DIRECTORY | _O_CLOEXEC)
         except OSError:
             return False
         try:
@@ -382,7 +390,7 @@ def _create_stage(directory: Path) -> Path:
 
 def _open_new(path: Path) -> BinaryIO:
     """A new file, mode 0o666 before the umask (as any program creates files)."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _O_CLOEXEC, 0o666)
     return os.fdopen(fd, "wb")
 
 
@@ -401,7 +409,7 @@ def _fsync_dir(directory: Path) -> None:
     """Make renames in `directory` durable; file systems that cannot fsync a directory
     are skipped."""
     try:
-        fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+        fd = os.open(directory, os.O_RDONLY | _O_DIRECTORY | _O_CLOEXEC)
     except OSError:
         return
     try:
