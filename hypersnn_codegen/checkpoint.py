@@ -321,9 +321,10 @@ def _check_task(f: _Fields, task: str) -> None:
 
 
 # Metadata fields that commands echo (report, evaluate, verify), with what each must be.
-_METADATA_NUMBERS = ("eval_reward_mean", "eval_reward_std", "test_accuracy", "wall_time_s")
-_METADATA_COUNTS = ("eval_episodes", "eval_seed", "eval_max_steps", "test_samples", "seed", "timesteps", "T")
-_METADATA_TEXT = ("data", "command", "budget", "config")
+# (The rest of the metadata is a record for people; nothing reads it back.)
+_METADATA_NUMBERS = ("eval_reward_mean", "eval_reward_std", "test_accuracy")
+_METADATA_COUNTS = ("eval_episodes", "eval_seed", "eval_max_steps", "test_samples")
+_METADATA_TEXT = ("data",)
 
 
 def _check_metadata(f: _Fields, meta: dict) -> None:

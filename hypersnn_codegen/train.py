@@ -179,12 +179,28 @@ class _ShapedReward(gym.Wrapper):
         return obs, self._shaping(obs, reward), terminated, truncated, info
 
 
+def cpu_fingerprint() -> str:
+    """What decides the float results of training besides the seed and the versions: the
+    processor and the kernels torch dispatches to on it (AVX2 or AVX-512; MKL's code path
+    depends on the processor too). The same seed gives the same checkpoint on CPUs with the
+    same fingerprint; on another one, the floats may round differently."""
+    import platform
+
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((l.split(":", 1)[1].strip() for l in f if l.startswith("model name")), model)
+    except OSError:
+        pass
+    return f"{model}; torch {torch.backends.cpu.get_cpu_capability()}"
+
+
 def _versions() -> dict[str, str]:
     import stable_baselines3
 
     versions = {"hypersnn_codegen": __version__, "torch": torch.__version__, "gymnasium": gym.__version__,
                 "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__,
-                "python": sys.version.split()[0]}
+                "python": sys.version.split()[0], "cpu": cpu_fingerprint()}
     return {k: str(v) for k, v in versions.items()}  # torch's is a str subclass pickle would keep
 
 

@@ -221,7 +221,15 @@ def test_shipped_snn8_hdc_is_what_its_recorded_command_trains(tmp_path):
     another --out, gives the same tensors."""
     import shlex
 
+    from hypersnn_codegen.train import cpu_fingerprint
+
     ck = torch.load(SNN, weights_only=True)
+    trained_on = ck["metadata"]["versions"].get("cpu")
+    if trained_on != cpu_fingerprint():
+        # float training rounds differently on another processor or kernel set (MKL and
+        # torch dispatch by CPU); test_same_seed_same_classifier holds on every machine
+        pytest.skip(f"the shipped model was trained on a CPU of fingerprint {trained_on!r}; "
+                    f"this one is {cpu_fingerprint()!r}")
     args = shlex.split(ck["metadata"]["command"])[1:]
     args[args.index("--out") + 1] = str(tmp_path / "again.pt")
     r = run_cli(*args)
