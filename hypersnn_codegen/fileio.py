@@ -47,11 +47,14 @@ and any directories this write created are removed).
 from __future__ import annotations
 
 import errno
+import io
 import json
 import os
 import secrets
 import shutil
+import stat
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import BinaryIO, Callable, Union
@@ -93,6 +96,9 @@ def write_file(path: str | os.PathLike, data: Data, what: str | None = None,
     created: list[Path] = []
     tmp = None
     try:
+        if _is_stream(path):
+            _write_stream(path, data, check)
+            return Path(path)
         target = _target(Path(path))
         created = _make_dirs(target.parent, output=False)
         with _DirLock(target.parent) as locked:
@@ -232,6 +238,8 @@ def check_directory(path: str | os.PathLike, what: str | None = "--out") -> None
 def check_file(path: str | os.PathLike, what: str | None = None) -> None:
     """Refuse now, before a long run, an output file that write_file would refuse (a
     directory, a dangling symbolic link, a parent that is not a directory)."""
+    if _is_stream(path):  # /dev/null, a FIFO: written into (write_file)
+        return
     try:
         _missing_dirs(_target(Path(path)).parent, output=False)
     except OSError as e:
@@ -395,14 +403,43 @@ def _open_new(path: Path) -> BinaryIO:
 
 
 def _write(fh: BinaryIO, data: Data) -> None:
+    _put(fh, data)
+    fh.flush()
+    os.fsync(fh.fileno())
+
+
+def _put(fh: BinaryIO, data: Data) -> None:
     if isinstance(data, str):
         fh.write(data.encode("utf-8"))
     elif isinstance(data, (bytes, bytearray, memoryview)):
         fh.write(data)
     else:
         data(fh)
-    fh.flush()
-    os.fsync(fh.fileno())
+
+
+def _is_stream(path) -> bool:
+    """An existing target that is neither a regular file nor a directory: /dev/null,
+    /dev/stdout, a FIFO. Renaming over it would replace the device node itself (as root,
+    --json /dev/null would turn /dev/null into a file), so it is written into instead."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
+def _write_stream(path, data: Data, check) -> None:
+    """Write into a device or FIFO (there is nothing to be atomic about): the bytes are
+    made, and checked in a private temporary file, before anything is written."""
+    buf = io.BytesIO()
+    _put(buf, data)
+    if check is not None:
+        with tempfile.TemporaryDirectory() as d:
+            copy = Path(d) / "check"
+            copy.write_bytes(buf.getvalue())
+            check(str(copy))
+    with open(path, "wb") as fh:
+        fh.write(buf.getvalue())
 
 
 def _fsync_dir(directory: Path) -> None:

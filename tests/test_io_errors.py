@@ -557,3 +557,29 @@ def test_a_confusion_plot_that_cannot_be_written(tmp_path, monkeypatch, capsys):
     rc, _, err = run_main(capsys, "evaluate", ROOT / "examples/digits/snn8-hdc.pt", "--plots", plots, "--quiet")
     assert_one_line_error(rc, err, f"--plots {plots}/snn8-hdc-reference-confusion.png", "No space left on device")
     assert os.listdir(tmp_path) == []
+
+
+# ----------------------------------------------------------------------- devices and FIFOs
+
+def test_a_device_or_fifo_is_written_into_not_replaced(tmp_path, capsys):
+    """--json /dev/null must not turn the device into a file (renaming over it would, as
+    root); a FIFO gets the JSON. Both made in tmp_path, so a failure breaks nothing else."""
+    import stat
+    import threading
+
+    null = tmp_path / "null"
+    os.mknod(null, stat.S_IFCHR | 0o666, os.makedev(1, 3))  # a second /dev/null
+    assert run_main(capsys, *_evaluate_json(null))[0] == 0
+    from hypersnn_codegen.checkpoint import save
+
+    save(torch.load(EXAMPLE, weights_only=True), null)  # checked (it must load) in a private copy
+    assert stat.S_ISCHR(null.stat().st_mode)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    assert run_main(capsys, *_evaluate_json(fifo))[0] == 0
+    reader.join(timeout=60)
+    assert stat.S_ISFIFO(fifo.stat().st_mode) and json.loads(got[0])["results"]
+    assert sorted(os.listdir(tmp_path)) == ["fifo", "null"]
