@@ -73,7 +73,7 @@ def headline(results: dict[str, dict]) -> list[str]:
 
 
 def sizes(results: dict[str, dict]) -> list[str]:
-    rows = ["| task | configuration | structure | param bytes | KB (1024 B) | paper Table 1 | C table bytes |",
+    rows = ["| task | configuration | structure | param bytes | KB (1024 B) | paper Table 5 | C table bytes |",
             "|---|---|---|---|---|---|---|"]
     for task, data in results.items():
         for m in data["models"]:

@@ -422,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, metavar="FILE", help="write to FILE instead of stdout")
     r.set_defaults(func=cmd_report)
 
-    rb = sub.add_parser("robustness", help="reward against sensor-noise level (the paper's Figures 5-20)",
+    rb = sub.add_parser("robustness", help="reward against sensor-noise level (the paper's Figures 6-21)",
                         description="Run every MODEL under each noise kind at each level for N episodes "
                                     "(episode k from reset(seed=S+k), the same noise for every model) and "
                                     "write results.json, results.csv and one PNG per task and noise kind.")

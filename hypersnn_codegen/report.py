@@ -181,7 +181,7 @@ def _input_spike_rate(layer, activity: dict):
 
 
 def structure(model) -> str:
-    """Table 1's 'model structure': Fc(in, out) per layer, HDC(kept of D)."""
+    """Table 5's 'model structure': Fc(in, out) per layer, HDC(kept of D)."""
     if model.kind == "float":
         return ", ".join(f"Fc({l.n_in},{l.n_out})" for l in model.float_layers)
     parts = [f"Fc({l.n_in},{l.n_out})" for l in model.hidden]
@@ -392,7 +392,7 @@ def layer_table(m: dict) -> str:
 
 
 def comparison_table(models: list[dict]) -> str:
-    """The layout of the paper's Tables 2-5: per group adds, mults, XOR, energy."""
+    """The layout of the paper's Tables 1-4: per group adds, mults, XOR, energy."""
     groups = ("input", "intermediate", "output")
     head = ["configuration"]
     for g in groups:
@@ -427,10 +427,10 @@ def comparison_table(models: list[dict]) -> str:
 
 
 def size_table(models: list[dict]) -> str:
-    rows = ["| task | configuration | structure | param bytes | KB (1024 B) | paper (Table 1) | C table bytes |",
+    rows = ["| task | configuration | structure | param bytes | KB (1024 B) | paper (Table 5) | C table bytes |",
             "|---|---|---|---|---|---|---|"]
     for m in models:
-        # Table 1 gives the size of the paper's HyperSNN network only (its headline configuration)
+        # Table 5 gives the size of the paper's HyperSNN network only (its headline configuration)
         paper = PAPER_SIZE_KB.get(m["task"]) if m["label"] == PAPER_HEADLINE.get(m["task"]) else None
         rows.append(f"| {m['task']} | {m['label']} | {m['structure']} | {m['param_bytes']} | "
                     f"{m['param_bytes'] / 1024:.3f} | {'-' if paper is None else f'{paper} KB'} | "
@@ -456,5 +456,5 @@ def markdown(result: dict, details: bool = True) -> str:
     for task in tasks:
         ms = [m for m in result["models"] if m["task"] == task]
         out += ["", f"### {task}: energy per action", "", comparison_table(ms)]
-    out += ["", "### Model size (Table 1)", "", size_table(result["models"])]
+    out += ["", "### Model size (Table 5)", "", size_table(result["models"])]
     return "\n".join(out) + "\n"

@@ -1,7 +1,7 @@
 """Everything that differs per control task, in one table; nothing else branches on the task.
 
 Fields:
-    hidden          widths of the hidden (spiking) layers (the paper's Table 1 networks)
+    hidden          widths of the hidden (spiking) layers (the paper's Table 5 networks)
     input_range     m of Algorithm 1 per input: the observation's useful range
     eval_max_steps  the paper's evaluation step cap (CartPole 2000, not Gymnasium's 500)
     solved_reward   validation mean reward at which a training stage stops early (more

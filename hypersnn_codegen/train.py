@@ -3,7 +3,7 @@
 Stages (docs/training.md gives the measurements behind the choice):
 1. teacher  Stable-Baselines3 DQN trains a float MLP (task.teacher: 256x256 for CartPole)
             on the shaped training reward; it stops once its greedy policy reaches the step
-            cap on every validation episode (the tiny Table 1 network trained directly by
+            cap on every validation episode (the tiny Table 5 network trained directly by
             DQN learns only on some seeds).
 2. student  The paper's network (task.hidden) with the clamp-and-quantize activation is
             distilled from the teacher's greedy actions by DAgger: it acts in the

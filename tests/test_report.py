@@ -122,7 +122,7 @@ def test_param_bytes_count_weights_biases_and_labels_at_their_width():
     labels[1, 3] = 1
     model = IntegerModel(q, [layer], HammingClassifier(labels=labels, mask=labels.max(axis=0)))
     cost = model_cost(model, TABLE)
-    assert cost["param_bytes"] == 40 + 10 + 2  # Table 1: 0.051 KB for Net1
+    assert cost["param_bytes"] == 40 + 10 + 2  # Table 5: 0.051 KB for Net1
     energies = _group_energy(cost)
     assert energies["input"] == Fraction("23.1") and energies["output"] == Fraction("0.00243")
 
@@ -190,7 +190,7 @@ def test_report_json_layout_and_measured_rates(tmp_path):
 def test_report_markdown_and_errors(tmp_path):
     r = run_cli("report", ROOT / "examples/cartpole/mlp-fp32.pt", ROOT / "examples/cartpole/snn8-hdc.pt")
     assert r.returncode == 0, r.stderr
-    assert "CartPole-v1: energy per action" in r.stdout and "Model size (Table 1)" in r.stdout
+    assert "CartPole-v1: energy per action" in r.stdout and "Model size (Table 5)" in r.stdout
     assert "| mlp-fp32 | 10 | 40 | 0 | 157 pJ |" in r.stdout
     r = run_cli("report", tmp_path / "missing.pt")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
@@ -217,6 +217,6 @@ def test_shipped_headline_models_cost_no_more_than_the_papers(path, task, paper_
     m = report([str(ROOT / "examples" / path)])["models"][0]
     assert m["_worst_total"] <= PAPER_TOTAL_PJ[task][paper_row]  # at the paper's worst-case rate
     if task != "MountainCar-v0":
-        # Table 1 (KB = 1024 bytes). MountainCar's 0.047 KB cannot be Net3's size: its first
+        # Table 5 (KB = 1024 bytes). MountainCar's 0.047 KB cannot be Net3's size: its first
         # layer alone is 72 bytes at 8 bits (docs/energy.md).
         assert m["param_bytes"] <= PAPER_SIZE_KB[task] * 1024
