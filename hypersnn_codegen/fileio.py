@@ -7,7 +7,10 @@ renamed over the target with os.replace and the directory is fsynced. Readers se
 file or the new one, never a part. The temporary name is short and fixed-length
 (`.hypersnn-tmp-XXXXXXXX`), so a legal target name of up to NAME_MAX characters works.
 New files are created with mode 0o666, so they get 0o666 & ~umask like any other
-program's files (mkstemp's 0o600 is not used).
+program's files (mkstemp's 0o600 is not used). A target that exists and is neither a
+regular file nor a directory (/dev/null, /dev/stdout, a FIFO) is written into instead:
+renaming over it would replace the device node. A symbolic link to a file is followed
+(the file it names is replaced, the link stays); a dangling one is refused.
 
 A set of files (`write_set`, the exported NAME.h with its runtime header; robustness's
 results): a sequence of renames cannot replace two files atomically, so the set has one
