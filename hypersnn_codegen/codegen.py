@@ -20,7 +20,8 @@ import numpy as np
 
 from . import __version__
 from .errors import HypersnnError
-from .layers import FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear
+from .layers import (FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear,
+                     counter_ctype, ctype_bytes, index_ctype)
 from .reference import FloatModel, IntegerModel
 from .resources import runtime_dir, template_dir
 
@@ -60,6 +61,19 @@ def check_name(name: str) -> str:
     if len(name) > 48:
         raise HypersnnError(f"invalid --name {name[:20]!r}...: {len(name)} characters, at most 48")
     return name
+
+
+def macro_prefix(name: str) -> str:
+    """The prefix of a model's macros (NAME_N_INPUTS, ...) and header guard, unique per
+    exact name. A name without upper-case letters keeps the prefix it always had, the name
+    in upper case (snn8_hdc -> SNN8_HDC). Any other name gets that followed by "_c" and the
+    mask of its upper-case characters in lower-case hexadecimal, bit k for character k
+    (Policy -> POLICY_c1, snn8_T4 -> SNN8_T4_c20), so Policy and policy no longer share
+    macros. No two names share a prefix: the first lower-case letter of an encoded prefix is
+    its "c", which the prefix of a name without upper-case letters never contains, and the
+    mask gives the name back."""
+    mask = sum(1 << k for k, ch in enumerate(name) if "A" <= ch <= "Z")
+    return f"{name.upper()}_c{mask:x}" if mask else name.upper()
 
 
 def default_name(path: str | os.PathLike) -> str:
@@ -109,6 +123,10 @@ def c_list(values, per_line: int = 16, indent: str = "    ") -> str:
 
 
 def c_rows(matrix, fmt=c_int) -> str:
+    if fmt is c_int:
+        m = np.asarray(matrix)
+        if m.dtype.kind in "iu" and (m.size == 0 or int(np.abs(m).max()) <= 2**31 - 1):
+            fmt, matrix = str, m.tolist()  # what c_int writes for each, without a call per value
     rows = ["    { " + c_list([fmt(v) for v in row], per_line=16, indent="      ") + " }" for row in matrix]
     return ",\n".join(rows)
 
@@ -125,7 +143,8 @@ def _live_first(live: list[int] | None, n: int) -> list[int] | None:
     in their own order)."""
     if live is None:
         return None
-    return list(live) + [j for j in range(n) if j not in set(live)]
+    chosen = set(live)  # once: a set per neuron made this quadratic (minutes at 65,536 neurons)
+    return list(live) + [j for j in range(n) if j not in chosen]
 
 
 _ACC_MAX = {"int32_t": ("2147483647", "LL"), "int64_t": ("INT64_MAX", "ULL")}
@@ -134,16 +153,41 @@ _ACC_MAX = {"int32_t": ("2147483647", "LL"), "int64_t": ("INT64_MAX", "ULL")}
 # ----------------------------------------------------------------------- rendering
 
 def _environment() -> jinja2.Environment:
-    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
-                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
-                              trim_blocks=False, lstrip_blocks=False, autoescape=False)
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())),
+                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                             trim_blocks=False, lstrip_blocks=False, autoescape=False)
+    env.filters["macro_prefix"] = macro_prefix  # for templates rendered from a name alone
+    return env
+
+
+def _loop_bound(model: IntegerModel | FloatModel) -> int:
+    """The largest count a loop of the model's C reaches, and the largest index it computes:
+    the inputs, every layer's outputs, and for spiking layers the T * width spike positions
+    t * width + j (which bound the active spike lists and the HDC positions too)."""
+    if isinstance(model, FloatModel):
+        return max([model.n_inputs] + [layer.n_out for layer in model.float_layers])
+    return max([model.n_inputs, model.n_actions] + [layer.T * layer.n_out for layer in model.hidden])
+
+
+def _active_columns(model: IntegerModel) -> tuple[int, str]:
+    """(entries, C type) of the forward function's list of active spike columns: T * n_in of
+    the widest spike-input layer or readout, each an input index below n_in."""
+    fans = [(layer.T, layer.n_in) for layer in model.hidden if layer.input_kind == "spikes"]
+    if isinstance(model.output, IntegerReadout):
+        fans.append((model.output.T, model.output.n_in))
+    return max([T * n for T, n in fans] + [1]), index_ctype(max([n - 1 for _, n in fans] + [0]))
 
 
 def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
     q = model.quantizer
+    counter = counter_ctype(_loop_bound(model))  # every loop counter and index local of the C
+    active_type = _active_columns(model)[1]
     input_view = dict(module=env.get_template(InputQuantizer.template).module, prefix=f"{name}_input",
                       n=q.n_inputs, bits=q.bits, ctype=q.ctype, qmax=c_int(q.qmax),
                       qmax_f=c_float(np.float32(q.qmax)),
+                      # the type's largest value exceeds qmax (4-bit inputs in int8_t): act_q
+                      # saturates from above too (from below always: int8_t reaches -128)
+                      clamp_high=q.qmax < 2 ** (8 * ctype_bytes(q.ctype) - 1) - 1,
                       scale=c_list([c_float(s) for s in q.scale], per_line=8))
     views = []
     previous = "xq"
@@ -165,6 +209,8 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
                          "against T * theta" if layer.input_kind == "spikes" else
                          "embedding (Algorithm 1): I = W xq + b, integrate-and-fire against theta"),
             wtype=layer.weight_ctype, acc=acc, acc_max=acc_max, bound_suffix=suffix,
+            counter=counter, active_type=active_type, count_type=layer.count_ctype,
+            out_index=index_ctype(layer.n_out - 1), in_index=index_ctype(layer.n_in - 1),
             current_bound=layer.current_bound(), membrane_bound=layer.membrane_bound(),
             weight=c_rows(layer.weight), itype=layer.initial_ctype,
             init=c_list([c_int(v) for v in layer.initial_current]),
@@ -182,7 +228,8 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
         views.append(dict(module=env.get_template(HammingClassifier.template).module,
                           prefix=f"{name}_hdc", kept=out.kept_bits, dimension=out.dimension,
                           words=out.words, n_classes=out.n_classes, input=previous,
-                          complementary=out.complementary,
+                          complementary=out.complementary, counter=counter,
+                          position_type=index_ctype(out.dimension - 1),
                           positions=c_list([str(int(p)) for p in out.positions]),
                           labels=c_rows(out.packed_labels[:out.xor_labels],
                                         fmt=lambda v: f"UINT32_C(0x{int(v):08X})")))
@@ -192,6 +239,7 @@ def _layer_views(env: jinja2.Environment, model: IntegerModel, name: str):
         views.append(dict(module=env.get_template(IntegerReadout.template).module,
                           prefix=f"{name}_out", n_in=out.n_in, n_classes=out.n_classes, T=out.T,
                           wtype=out.weight_ctype, acc=acc, acc_max=acc_max, bound_suffix=suffix,
+                          counter=counter, active_type=active_type, in_index=index_ctype(out.n_in - 1),
                           current_bound=out.current_bound(), weight=c_rows(out.weight),
                           itype=out.initial_ctype, init=c_list([c_int(v) for v in out.initial_current]),
                           input=previous, live_in=partial(len(model.hidden) - 1),
@@ -230,12 +278,13 @@ def _render_float(env: jinja2.Environment, model: FloatModel, name: str, source:
                           bias=c_list([c_float(v) for v in layer.bias], per_line=8),
                           input=previous, output=f"y{i}"))
         previous = f"y{i}"
-    ctx = dict(name=name, NAME=name.upper(), guard=f"HYPERSNN_MODEL_{name.upper()}_H",
+    ctx = dict(name=name, NAME=macro_prefix(name), guard=f"HYPERSNN_MODEL_{macro_prefix(name)}_H",
+               case_encoded=macro_prefix(name) != name.upper(),
                version=__version__, source=comment_text(source),
                task=comment_text(model.info.get("task", "")),
                config=comment_text(model.info.get("config", "")),
                n_inputs=model.n_inputs, n_actions=model.n_actions, trace_fields=model.trace_fields(),
-               layers=views, last_output=previous)
+               layers=views, last_output=previous, counter=counter_ctype(_loop_bound(model)))
     header = env.get_template("float_model.h.j2").render(ctx)
     runtime = (runtime_dir() / RUNTIME_HEADER).read_text()
     return {f"{name}.h": _avr_object_check(re.sub(r"\n{3,}", "\n\n", header), name), RUNTIME_HEADER: runtime}
@@ -296,7 +345,8 @@ def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dic
     if isinstance(model, FloatModel):
         return _render_float(env, model, name, source)
     input_view, views = _layer_views(env, model, name)
-    ctx = dict(name=name, NAME=name.upper(), guard=f"HYPERSNN_MODEL_{name.upper()}_H",
+    ctx = dict(name=name, NAME=macro_prefix(name), guard=f"HYPERSNN_MODEL_{macro_prefix(name)}_H",
+               case_encoded=macro_prefix(name) != name.upper(),
                version=__version__, source=comment_text(source),
                task=comment_text(model.info.get("task", "")),
                config=comment_text(model.info.get("config", "")),
@@ -304,9 +354,8 @@ def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dic
                T=model.T, n_inputs=model.n_inputs, n_actions=model.n_actions,
                input_ctype=model.quantizer.ctype, trace_fields=model.trace_fields(),
                layers=[input_view, *views], input_layer=input_view, network_layers=views,
-               max_active=max([l.T * l.n_in for l in model.hidden if l.input_kind == "spikes"]
-                              + ([model.output.T * model.output.n_in] if isinstance(model.output, IntegerReadout)
-                                 else []) + [1]),
+               max_active=_active_columns(model)[0], active_type=_active_columns(model)[1],
+               counter=counter_ctype(_loop_bound(model)),
                spiking_layers=[v for v in views if v.get("kind") == "spiking"])
     header = env.get_template("model.h.j2").render(ctx)
     header = _avr_object_check(re.sub(r"\n{3,}", "\n\n", header), name)
@@ -317,7 +366,7 @@ def render(model: IntegerModel | FloatModel, name: str, source: str = "") -> dic
 def render_shim(model: IntegerModel | FloatModel, name: str) -> str:
     fields = model.trace_fields()
     return _environment().get_template("verify_shim.c.j2").render(
-        name=name, NAME=name.upper(), trace_fields=fields, trace_len=sum(f.size for f in fields),
+        name=name, NAME=macro_prefix(name), trace_fields=fields, trace_len=sum(f.size for f in fields),
         integer=isinstance(model, IntegerModel))
 
 

@@ -31,6 +31,32 @@ def signed_ctype(max_abs: int) -> str:
     raise HypersnnError(f"value bound {max_abs} does not fit a 64-bit integer")
 
 
+def unsigned_ctype(largest: int, at_least: int = 8) -> str:
+    """Smallest C fixed-width unsigned type of at least `at_least` bits that holds
+    [0, largest]: the one place the C's index tables and counts get their type. Indices
+    (positions, live neurons, lane order, active columns) take at_least=16, so every model
+    that needed no more keeps the uint16_t its header always had; uint32_t above 65535."""
+    for bits in (8, 16, 32, 64):
+        if bits >= at_least and largest <= 2**bits - 1:
+            return f"uint{bits}_t"
+    raise HypersnnError(f"value bound {largest} does not fit a 64-bit integer")
+
+
+def index_ctype(largest: int) -> str:
+    """The C type of a table entry or local holding an index up to `largest`."""
+    return unsigned_ctype(largest, at_least=16)
+
+
+def counter_ctype(bound: int) -> str:
+    """The C type of a loop counter that counts up to `bound` (reaching it to end the
+    loop): `int` where that fits in 16 bits (its size on AVR and MSP430), int32_t above."""
+    if bound <= 2**15 - 1:
+        return "int"
+    if bound <= 2**31 - 1:
+        return "int32_t"
+    raise HypersnnError(f"a loop over {bound} items: at most {2**31 - 1} are supported")
+
+
 def ctype_bytes(ctype: str) -> int:
     return {"int8_t": 1, "uint8_t": 1, "int16_t": 2, "uint16_t": 2, "int32_t": 4, "uint32_t": 4,
             "int64_t": 8, "float": 4}[ctype]
@@ -369,6 +395,11 @@ class SpikingLinear:
     def acc_ctype(self) -> str:
         return accumulator_ctype(self.membrane_bound(), "spiking layer")
 
+    @property
+    def count_ctype(self) -> str:
+        """A neuron's spike count, 0..T (uint8_t for the checkpoint's T <= 64)."""
+        return unsigned_ctype(self.T)
+
 
 # --------------------------------------------------------------------------- outputs
 
@@ -446,7 +477,7 @@ class HammingClassifier:
         return 1 if self.complementary else self.n_classes
 
     def forward(self, spikes: np.ndarray, tally: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        flat = spikes.reshape(spikes.shape[0], -1)
+        flat = spikes.reshape(spikes.shape[0], self.dimension)  # not -1: a batch may be empty
         query = pack_bits(flat[:, self.positions])
         labels = self.packed_labels
         if self.complementary:
