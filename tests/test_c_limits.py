@@ -107,6 +107,25 @@ def test_wide_layers_index_every_neuron(kind, width, gcc):
     assert (compiled.act_q_batch(xq) == model.act_q_batch(xq)).all()
 
 
+def test_hdc_positions_fit_uint16_up_to_the_largest_dimension_accepted():
+    """HDC positions stay uint16_t: a query of 65,535 positions renders (largest position
+    65,534), one of 65,536 is refused in one line, as the checkpoint validator refuses it."""
+    rng = np.random.default_rng(2)
+    for width, ok in ((65535, True), (65536, False)):
+        quant = InputQuantizer(scale=np.array([127.0], dtype=np.float32), bits=8)
+        labels = np.zeros((2, width), dtype=np.uint8)
+        labels[1, [0, width - 1]] = 1
+        mask = (labels[0] != labels[1]).astype(np.uint8)
+        model = IntegerModel(quant, [_spiking(rng, 1, width, 1, True)], HammingClassifier(labels=labels, mask=mask),
+                             {"task": "test", "config": "hdc", "input_range": [1.0]})
+        if ok:
+            header = render(model, "dim")["dim.h"]
+            assert f"static const uint16_t dim_hdc_position[2] HSNN_FLASH = {{ 0, {width - 1} }};" in header
+        else:
+            with pytest.raises(HypersnnError, match="HDC query dimension above 65535"):
+                render(model, "dim")
+
+
 def test_small_models_keep_int_counters_and_uint16_indices():
     """A model whose loops stay within 32,767 keeps `int` counters (the headers of every
     shipped model are unchanged), and one past it gets int32_t."""
