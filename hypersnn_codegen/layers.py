@@ -166,7 +166,7 @@ class InputQuantizer:
 
     @property
     def param_bytes(self) -> int:
-        return 0  # not a learned parameter (the paper's Table 1 does not count it)
+        return 0  # not a learned parameter (the paper's Table 5 does not count it)
 
     @property
     def table_bytes(self) -> int:
@@ -355,7 +355,7 @@ class SpikingLinear:
 
     @property
     def param_bytes(self) -> int:
-        """Weights and biases at their bit width (Table 1 of the paper counts these)."""
+        """Weights and biases at their bit width (Table 5 of the paper counts these)."""
         return (self.n_in + 1) * self.n_out * ((self.weight_bits + 7) // 8)
 
     @property
@@ -498,7 +498,7 @@ class HammingClassifier:
 
     @property
     def param_bytes(self) -> int:
-        """The pruned class hypervectors, each rounded up to whole bytes (as Table 1)."""
+        """The pruned class hypervectors, each rounded up to whole bytes (as Table 5)."""
         return self.n_classes * ((self.kept_bits + 7) // 8)
 
     @property
