@@ -13,7 +13,7 @@ with the reference; then flash, RAM, stack and one call's instructions, or AVR c
 The instruction counts are exact and do not depend on the machine's load, so --jobs
 commands run at once. --docs-only rebuilds the table and docs/mcu.md from the stored JSON.
 --per-model runs one command per model instead, each writing its own JSON under
-benchmarks/results/mcu/parts/ and skipping the models already stored: an AVR run of
+benchmarks/out/mcu-parts/ (a cache, not committed) and skipping the models already stored: an AVR run of
 LunarLander takes hours, and this lets it resume.
 """
 
@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from shipped import HEADLINE_STEMS, SHIPPED_DIRS, models_of  # noqa: E402
 
 from hypersnn_codegen.mcu import per_action  # noqa: E402
+from provenance import stamp  # noqa: E402
 
 TARGETS = ["cortex-m0plus", "cortex-m3", "cortex-m4f", "avr"]
 RESULTS = ROOT / "benchmarks" / "results" / "mcu"
@@ -76,6 +77,9 @@ def run(args: list[str]) -> float:
     wall = time.perf_counter() - t0
     if r.returncode != 0:
         sys.exit(f"failed ({r.returncode}): {cmd}\n{r.stderr}{r.stdout}")
+    target = args[args.index("--target") + 1]
+    tools = ("avr-gcc", "simavr") if target == "avr" else ("arm-none-eabi-gcc", "qemu-system-arm")
+    stamp(ROOT / args[args.index("--json") + 1], cmd, "benchmarks/bench_mcu.py", tools)
     print(f"[{wall:6.0f} s] {cmd}", flush=True)
     return wall
 
