@@ -45,16 +45,14 @@ import os
 import pickle
 import re
 import reprlib
-import stat
-import tempfile
 import warnings
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from .errors import HypersnnError
+from .fileio import read_regular_file
 from .limits import (MAX_CHECKPOINT_BYTES, MAX_CONTAINER_ITEMS, MAX_NESTING, MAX_PARAMETERS, MAX_STRING,
                      MAX_TENSOR_ELEMENTS, check_network)
 from .layers import INT64_MAX, FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear
@@ -150,7 +148,7 @@ def read(path: str | os.PathLike) -> dict:
     that bounds nesting, entries, strings and tensor elements (counting a tensor or list
     shared through the pickle memo once per reference, as every later step would see it)
     before any of it is converted or computed with; then the format's own rules."""
-    data = _read_regular_file(path)
+    data = read_regular_file(path, MAX_CHECKPOINT_BYTES, "checkpoint")
     _check_archive(data, path)
     try:
         with warnings.catch_warnings():  # torch warns about odd pickle protocols in garbage
@@ -181,44 +179,6 @@ def read(path: str | os.PathLike) -> dict:
         warnings.simplefilter("ignore")
         validate(obj, str(path))
     return obj
-
-
-def _read_regular_file(path: str | os.PathLike) -> bytes:
-    """The bytes of a regular file of at most MAX_CHECKPOINT_BYTES. Opened without blocking
-    (a FIFO would block an ordinary open) and checked on the open descriptor, so what was
-    checked is what is read."""
-    p = Path(path)
-    try:
-        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    except FileNotFoundError:
-        raise HypersnnError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise HypersnnError(f"{path}: is a directory, not a checkpoint file") from None
-    except OSError as e:
-        raise HypersnnError(f"{path}: cannot be opened ({e.strerror or type(e).__name__})") from None
-    try:
-        st = os.fstat(fd)
-        if stat.S_ISDIR(st.st_mode):
-            raise HypersnnError(f"{path}: is a directory, not a checkpoint file")
-        if not stat.S_ISREG(st.st_mode):
-            raise HypersnnError(f"{path}: is not a regular file (a device, FIFO or socket), not a checkpoint")
-        if st.st_size == 0:
-            raise HypersnnError(f"{path}: file is empty, not a checkpoint")
-        if st.st_size > MAX_CHECKPOINT_BYTES:
-            raise HypersnnError(f"{path}: {st.st_size} bytes; a checkpoint may have at most "
-                                f"{MAX_CHECKPOINT_BYTES} (a microcontroller model is far smaller)")
-        chunks, left = [], st.st_size
-        while left > 0:
-            chunk = os.read(fd, min(left, 1 << 20))
-            if not chunk:
-                break
-            chunks.append(chunk)
-            left -= len(chunk)
-        return b"".join(chunks)
-    except OSError as e:
-        raise HypersnnError(f"{path}: cannot be read ({e.strerror or type(e).__name__})") from None
-    finally:
-        os.close(fd)
 
 
 MAX_ARCHIVE_RECORDS = 4 * MAX_CONTAINER_ITEMS  # a checkpoint has one record per tensor, and a few more

@@ -1,4 +1,5 @@
 """Every file the tool writes goes through here: whole or not at all, on any file system.
+(And `read_regular_file`, the bounded read of a user's input file.)
 
 One file (`write_file`): the bytes go to a temporary file in the target's own directory
 (so the final rename never crosses a file system, even when the target sits on a mount
@@ -89,6 +90,43 @@ def os_error(e: OSError, path, what: str | None = None) -> HypersnnError:
     if culprit is not None and str(culprit) != str(path) and not _is_ours(culprit):
         reason = f"{culprit}: {reason}"  # a parent directory, a symbolic link's target
     return HypersnnError(f"{where}: cannot write: {reason}")
+
+
+def read_regular_file(path: str | os.PathLike, max_bytes: int, kind: str) -> bytes:
+    """The bytes of a user's input file (a checkpoint, an energy table): a regular file of
+    1..max_bytes bytes, else one line naming the problem. Opened without blocking (an
+    ordinary open of a FIFO blocks) and checked on the open descriptor, so what was checked
+    is what is read (no race with a rename in between)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | _O_CLOEXEC)
+    except FileNotFoundError:
+        raise HypersnnError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise HypersnnError(f"{path}: is a directory, not a {kind} file") from None
+    except OSError as e:
+        raise HypersnnError(f"{path}: cannot be opened ({e.strerror or type(e).__name__})") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise HypersnnError(f"{path}: is a directory, not a {kind} file")
+        if not stat.S_ISREG(st.st_mode):
+            raise HypersnnError(f"{path}: is not a regular file (a device, FIFO or socket), not a {kind}")
+        if st.st_size == 0:
+            raise HypersnnError(f"{path}: file is empty, not a {kind}")
+        if st.st_size > max_bytes:
+            raise HypersnnError(f"{path}: {st.st_size} bytes; a {kind} may have at most {max_bytes}")
+        chunks, left = [], st.st_size
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+        return b"".join(chunks)
+    except OSError as e:
+        raise HypersnnError(f"{path}: cannot be read ({e.strerror or type(e).__name__})") from None
+    finally:
+        os.close(fd)
 
 
 def write_file(path: str | os.PathLike, data: Data, what: str | None = None,

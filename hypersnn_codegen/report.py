@@ -21,11 +21,11 @@ import json
 from decimal import Decimal, InvalidOperation
 from fractions import Fraction
 from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
 from .errors import HypersnnError
+from .fileio import read_regular_file
 from .layers import (OP_KINDS, FloatLinear, HammingClassifier, InputQuantizer, IntegerReadout,
                      SpikingLinear)
 
@@ -121,6 +121,9 @@ def parse_energy_table(obj, where: str) -> dict:
             "energy_pj": {k: _exact(pj[k], f"energy_pj.{k}", where) for k in OP_KINDS}}
 
 
+ENERGY_TABLE_MAX_BYTES = 1 << 20  # a table is a few hundred bytes
+
+
 def load_energy_table(path: str | None = None) -> dict:
     if path is None:
         text = resources.files("hypersnn_codegen").joinpath("energy", DEFAULT_TABLE).read_text()
@@ -128,11 +131,9 @@ def load_energy_table(path: str | None = None) -> dict:
     else:
         where = str(path)
         try:
-            text = Path(path).read_text()
-        except FileNotFoundError:
-            raise HypersnnError(f"{where}: energy table not found") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise HypersnnError(f"{where}: cannot read the energy table ({type(e).__name__})") from None
+            text = read_regular_file(path, ENERGY_TABLE_MAX_BYTES, "energy table").decode("utf-8")
+        except UnicodeDecodeError:
+            raise HypersnnError(f"{where}: cannot read the energy table (not UTF-8 text)") from None
 
     def no_constants(name):
         raise ValueError(f"{name} is not a number")
@@ -141,6 +142,8 @@ def load_energy_table(path: str | None = None) -> dict:
         obj = json.loads(text, parse_float=Decimal, parse_constant=no_constants)
     except (json.JSONDecodeError, ValueError) as e:
         raise HypersnnError(f"{where}: not valid JSON ({str(e).splitlines()[0][:100]})") from None
+    except RecursionError:  # "[[[[...]]]]" deeper than the parser's stack: no table nests at all
+        raise HypersnnError(f"{where}: not an energy table (JSON nested too deeply)") from None
     return parse_energy_table(obj, where)
 
 

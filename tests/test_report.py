@@ -2,6 +2,8 @@
 reference performs, the paper's formulaic figures, and the CLI."""
 
 import json
+import subprocess
+import sys
 from fractions import Fraction
 
 import numpy as np
@@ -149,7 +151,32 @@ def test_energy_table_validation(tmp_path):
     r = run_cli("report", ROOT / "examples/cartpole/snn8-hdc.pt", "--energy-table", f)
     assert r.returncode == 2 and "not valid JSON" in r.stderr
     r = run_cli("report", ROOT / "examples/cartpole/snn8-hdc.pt", "--energy-table", tmp_path / "none.json")
-    assert r.returncode == 2 and "not found" in r.stderr
+    assert r.returncode == 2 and "no such file" in r.stderr
+
+
+@pytest.mark.parametrize("case", ["nested-10^5-deep", "over-1-MiB", "fifo", "dev-zero"])
+def test_a_hostile_energy_table_is_one_line(case, tmp_path):
+    """A 10^5-deep JSON array overflowed the parser's recursion (a traceback); a FIFO
+    blocked; /dev/zero never ended. Each is one line now, exit 2."""
+    import os
+
+    f = tmp_path / "table.json"
+    if case == "nested-10^5-deep":
+        f.write_text("[" * 100_000 + "]" * 100_000)
+        needle = "nested too deeply"
+    elif case == "over-1-MiB":
+        f.write_text(" " * (2 << 20) + "{}")
+        needle = "at most 1048576"
+    elif case == "fifo":
+        os.mkfifo(f)
+        needle = "not a regular file"
+    else:
+        f.symlink_to("/dev/zero")
+        needle = "not a regular file"
+    r = subprocess.run([sys.executable, "-m", "hypersnn_codegen", "report", str(ROOT / "examples/cartpole/snn8-hdc.pt"),
+                        "--energy-table", str(f)], capture_output=True, text=True, timeout=120)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
 
 
 def test_a_user_energy_table_changes_the_energy(tmp_path):

@@ -8,7 +8,6 @@ that would be ignored are refused.
 
 from __future__ import annotations
 
-import resource
 import subprocess
 import sys
 from pathlib import Path
