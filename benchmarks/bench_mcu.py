@@ -183,8 +183,25 @@ def acceptance() -> list[str]:
             f"vs {llb['flash_bytes']:,} B | lower | {ok(ll['instructions_per_inference'] < llb['instructions_per_inference'])} |"]
 
 
+# What decides the firmware a record measured: the generated C and the measuring harness.
+C_SOURCES = ("templates/c", "runtime", "hypersnn_codegen/codegen.py", "hypersnn_codegen/layers.py",
+             "hypersnn_codegen/mcu.py")
+
+
+def measured_at(task: str, target: str) -> str:
+    """The commit a (task, target) record was measured at, and whether the generated C or
+    the harness has changed since (then its figures are those of the older C)."""
+    path = RESULTS / f"{SHIPPED_DIRS[task]}-{target}.json"
+    commit = json.loads(path.read_text()).get("provenance", {}).get("commit") if path.exists() else None
+    if not commit:
+        return f"{target}: commit not recorded"
+    base = commit.removesuffix("-dirty")
+    changed = subprocess.run(["git", "diff", "--quiet", base, "HEAD", "--", *C_SOURCES], cwd=ROOT).returncode != 0
+    return f"{target}: {commit[:10]}" + (" (**the generated C has changed since: to be re-run**)" if changed else "")
+
+
 def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
-    sections, total_inputs, total_mismatches, runs = [], 0, 0, 0
+    sections, total_inputs, total_mismatches, runs, stale_runs = [], 0, 0, 0, []
     for task in tasks:
         by_target = {t: load(task, t) for t in targets}
         by_target = {t: r for t, r in by_target.items() if r is not None}
@@ -201,7 +218,10 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
         wall = sum(r["wall_time_s"] for rs in by_target.values() for r in rs)
         cannot = [f"- Not built for {t}: `{m}`, because {why} (the header stops such a build with an `#error`, "
                   "and `mcu` refuses it)." for t in targets for m, why in excluded(task, t)]
+        stale = [t for t in by_target if "to be re-run" in measured_at(task, t)]
+        stale_runs.extend(f"{task} on {t}" for t in stale)
         sections += [f"## {task}", "", "```", *cmds, "```", "", *rows, "", *cannot, *([""] if cannot else []),
+                     "Measured at: " + "; ".join(measured_at(task, t) for t in by_target) + ".", "",
                      f"({wall:.0f} s of checks and measurements in all.)", ""]
         print(f"\n{task}\n" + "\n".join(rows))
     machine = f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores"
@@ -220,6 +240,9 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
     else:
         summary += (" **Not run yet** (no results stored): " + "; ".join(missing) + ". Run `bench_mcu.py --tasks "
                     "TASK --targets TARGET [--per-model]` for them.")
+    if stale_runs:
+        summary += (" **Measured with an older generated C** (the templates, runtime or harness changed "
+                    "since their commit; their figures are that C's): " + "; ".join(stale_runs) + ".")
     print("\n" + summary)
     template = (ROOT / "benchmarks" / "mcu.md.in").read_text()
     text = (template.replace("@SUMMARY@", summary).replace("@ACCEPTANCE@", "\n".join(acceptance()))
