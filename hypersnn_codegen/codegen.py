@@ -75,8 +75,10 @@ def macro_prefix(name: str) -> str:
 
 
 def default_name(path: str | os.PathLike) -> str:
-    """The checkpoint's file stem made into a C identifier: snn8-hdc.pt -> snn8_hdc."""
-    stem = re.sub(r"[^A-Za-z0-9_]", "_", Path(path).stem) or "model"
+    """The checkpoint's file stem made into a lower-case C identifier: snn8-hdc.pt ->
+    snn8_hdc, snn8-T4.pt -> snn8_t4 (lower case, so that its macros are plain NAME_...:
+    only a --name with capitals gets the case mark of macro_prefix)."""
+    stem = re.sub(r"[^a-z0-9_]", "_", Path(path).stem.lower()) or "model"
     if stem[0].isdigit():
         stem = "m_" + stem
     if stem in _RESERVED or stem.startswith("_") or stem.lower().startswith(_RESERVED_PREFIXES):

@@ -26,6 +26,18 @@ def test_export_default_name(tmp_path, example_model_path):
     assert "static inline int snn8_hdc_act(const float obs[SNN8_HDC_N_INPUTS])" in text
 
 
+def test_default_names_are_lower_case_so_their_macros_are_plain(tmp_path):
+    """snn8-T4.pt exports as snn8_t4.h with SNN8_T4_... macros: a default name never needs
+    the case mark that a --name with capitals gets (codegen.macro_prefix)."""
+    from hypersnn_codegen.codegen import default_name, macro_prefix
+
+    assert default_name("x/snn8-T4.pt") == "snn8_t4" and macro_prefix("snn8_t4") == "SNN8_T4"
+    r = run_cli("export", ROOT / "examples" / "lunarlander" / "snn8-T4.pt", "--out", tmp_path / "c")
+    assert r.returncode == 0, r.stderr
+    text = (tmp_path / "c" / "snn8_t4.h").read_text()
+    assert "#define SNN8_T4_N_INPUTS 8" in text and "static inline int snn8_t4_act(" in text
+
+
 def _assert_user_error(r, out_dir, needle):
     assert r.returncode == 2, (r.returncode, r.stderr)
     lines = [l for l in r.stderr.splitlines() if l.strip()]
