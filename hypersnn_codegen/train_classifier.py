@@ -1,4 +1,4 @@
-"""Training classifiers with the control pipeline's stages (the paper's section 4.2).
+"""Training classifiers with the control pipeline's stages (the paper's section 5.2).
 
 The network, its clamp-and-quantize activation, the quantization-aware SNN stage, the HDC
 stage (Algorithm 3 labels, fine-tuning through the Hamming decision, position pruning) and
@@ -34,7 +34,7 @@ from .datasets import Dataset, load
 from .errors import HypersnnError
 from .evaluate import CLASSIFIER_PREFIX, accuracy
 from .tasks import Task
-from .train import (PolicyNet, QuantSpec, _checkpoint_dict, _cross_entropy, _integer_model, _log, _progress,
+from .train import (PolicyNet, QuantSpec, _checkpoint_dict, _cross_entropy, _integer_model, _log,
                     _torch_policy, _versions, check_config, config_bits, stage_runner, train_hdc)
 
 DEFAULT_HIDDEN = (128,)
@@ -184,13 +184,13 @@ def train_classifier(data: str | Dataset, out: str, config: str = "snn8-hdc", T:
                    torch.ones(len(y_fit), dtype=torch.float32))
         rounds = {"student": budget.student_rounds, "snn": 0 if floating else budget.snn_rounds,
                   "hdc": budget.hdc_rounds if use_hdc else 0}
-        bar = _progress(rounds["student"] + rounds["snn"] + len(budget.hdc_targets) * rounds["hdc"], "classifier", progress)
 
         def validate(predict):
             return accuracy(predict, x_val, y_val), 0.0
 
-        run_stage = stage_runner(net, rounds, bar, lambda: tensors, validate, 100.0, gen,
-                                 score="val_acc", score_format=".1f", batch=budget.batch)
+        # a bar per stage (student, snn, hdc per target, pruning), each ending at 100 %
+        run_stage = stage_runner(net, rounds, None, lambda: tensors, validate, 100.0, gen,
+                                 score="val_acc", score_format=".1f", batch=budget.batch, progress=progress)
         stages = []
 
         def float_predict():
@@ -216,7 +216,8 @@ def train_classifier(data: str | Dataset, out: str, config: str = "snn8-hdc", T:
             weights = np.ones(len(y_fit))
             result = train_hdc(net, task, scale, T, bits, n_cls, lambda: (x_fit, y_fit, weights), run_stage,
                                validate, prune_tolerance=PRUNE_TOLERANCE_POINTS, targets=budget.hdc_targets,
-                               epochs=budget.hdc_epochs, lr=budget.hdc_lr, beta=budget.hdc_beta)
+                               epochs=budget.hdc_epochs, lr=budget.hdc_lr, beta=budget.hdc_beta,
+                               progress=progress)
             acc, hdc = result["reward_mean"], result["labels"]
             kept, (unpruned, unpruned_acc) = int(hdc[1].sum()), result["unpruned"]
             stages.append({"name": "hdc", "description": f"{bits}-bit SNN + HDC, fine-tuned towards the "
@@ -224,7 +225,6 @@ def train_classifier(data: str | Dataset, out: str, config: str = "snn8-hdc", T:
                            f"{unpruned}, validation accuracy {unpruned_acc:.2f}%)", "val_accuracy": acc})
             log(f"hdc: SNN + HDC ({result['target']} target; {kept}/{hdc[1].size} positions kept, pruned from "
                 f"{unpruned} at {unpruned_acc:.2f}%): validation accuracy {acc:.2f}%")
-        bar.close()
 
         final = build_model(_checkpoint_dict(net, task, scale, T, bits, hdc, config, {}))
         test_acc = accuracy(final.act_batch, ds.x_test, ds.y_test)
