@@ -1,5 +1,5 @@
-"""Classifiers (the paper's section 4.2) through the control pipeline: train-classifier on
-scikit-learn's digits, the shipped examples/digits models against the issue's targets, the
+"""Classifiers (the paper's section 5.2) through the control pipeline: train-classifier on
+scikit-learn's digits, the shipped examples/digits models against the targets docs/classification.md states, the
 C bit-exact on the whole test set and random inputs, on the host and on a Cortex-M core,
 evaluate's accuracy and confusion matrix, report's energy ratio, and the errors."""
 
