@@ -146,6 +146,8 @@ def cmd_export(a) -> int:
 def cmd_verify(a) -> int:
     from .verify import sanitizer_environment, sanitizer_loaded, verify
 
+    if a.json:
+        check_file(a.json, "--json")  # before the run, not after it
     if a.sanitize and not sanitizer_loaded():
         # the sanitized library needs the ASan runtime loaded before anything else: run
         # this same command again in a process that preloads it
@@ -256,6 +258,8 @@ def cmd_mcu(a) -> int:
     inputs = parse_list("--inputs", a.inputs, INPUT_KINDS)
     for t in targets:  # every program every target needs, before hours of builds for the first
         check_tools(t)
+    if a.json:
+        check_file(a.json, "--json")  # before hours of builds, not after them
     runs = [(path, t) for path in a.models for t in targets]
     keeps: list[Path | None] = [None] * len(runs)
     if a.keep:

@@ -231,3 +231,13 @@ def test_a_huge_number_is_not_echoed_whole(capsys):
     for digits in (3000, 5000):  # in range of int(), and beyond its 4300-digit limit
         err = _main_error(capsys, "evaluate", "m.pt", "--seed", "9" * digits)
         assert "0..4294967295" in err and len(err) < 200, err[:300]
+
+
+@pytest.mark.parametrize("command", ["verify", "mcu"])
+def test_a_json_output_that_cannot_be_written_is_refused_before_the_run(command, tmp_path):
+    """verify and mcu take minutes to hours: an unwritable --json is refused first, not after."""
+    (tmp_path / "taken").mkdir()
+    r = run_cli(command, ROOT / "examples" / "cartpole" / "snn8-hdc.pt", "--json", tmp_path / "taken")
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "--json" in lines[0] and "Is a directory" in lines[0], r.stderr
+    assert "verify" not in r.stdout  # nothing ran
