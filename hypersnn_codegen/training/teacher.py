@@ -48,6 +48,12 @@ class Teacher:
     def act(self, obs: np.ndarray) -> np.ndarray:
         return self.q_values(obs).argmax(axis=1)
 
+    def margins(self, obs: np.ndarray) -> np.ndarray:
+        """How much the greedy action matters in each state (the distillation weight's
+        signal): the gap between the best two Q values."""
+        srt = np.sort(self.q_values(obs), axis=1)
+        return srt[:, -1] - srt[:, -2]
+
 
 TEACHER_FORMAT = "hypersnn-codegen-teacher"
 

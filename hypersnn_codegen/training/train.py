@@ -63,12 +63,11 @@ class DaggerData:
 
     def tensors(self, teacher: Teacher):
         """(states, the teacher's actions, weights): a state's weight is the teacher's
-        Q-value gap between its best two actions, over the mean gap, at most 10."""
+        margin there (Teacher.margins: its Q-value gap between the best two actions), over
+        the mean margin, at most 10."""
         obs = np.concatenate(self.obs)
-        q = teacher.q_values(obs)
-        target = q.argmax(axis=1)
-        srt = np.sort(q, axis=1)
-        gap = srt[:, -1] - srt[:, -2]
+        target = teacher.act(obs)
+        gap = teacher.margins(obs)
         weight = gap / max(float(gap.mean()), 1e-8)
         return (torch.as_tensor(obs), torch.as_tensor(target, dtype=torch.long),
                 torch.as_tensor(np.clip(weight, 0.0, 10.0), dtype=torch.float32))
