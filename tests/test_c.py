@@ -10,8 +10,8 @@ import pytest
 
 import hypersnn_codegen
 from hypersnn_codegen.codegen.render import render
-from hypersnn_codegen.evaluation.verify import (CompiledModel, Comparison, compare, edge_observations,
-                                     random_observations, verify)
+from hypersnn_codegen.backends.host_c import CompiledModel
+from hypersnn_codegen.evaluation.verify import Comparison, compare, edge_observations, random_observations, verify
 
 from conftest import random_float_model, random_integer_model
 

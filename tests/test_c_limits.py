@@ -16,7 +16,9 @@ from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.model.layers import (HammingClassifier, InputQuantizer, IntegerReadout, SpikingLinear,
                                      counter_ctype, index_ctype, unsigned_ctype)
 from hypersnn_codegen.model.reference import IntegerModel
-from hypersnn_codegen.evaluation.verify import CompiledModel, Comparison, as_integers, compare, flatten
+from hypersnn_codegen.backends.host_c import CompiledModel
+from hypersnn_codegen.backends.trace import as_integers, flatten
+from hypersnn_codegen.evaluation.verify import Comparison, compare
 
 from conftest import random_float_model, random_integer_model
 

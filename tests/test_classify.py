@@ -105,7 +105,8 @@ def test_shipped_digits_c_bit_exact_on_test_set_and_random_inputs(path, gcc):
 def test_a_changed_weight_is_caught_on_the_test_set(tmp_path, gcc):
     ck = checkpoint.read(SNN)
     model = checkpoint.build_model(ck)
-    from hypersnn_codegen.evaluation.verify import CompiledModel, Comparison, compare
+    from hypersnn_codegen.backends.host_c import CompiledModel
+    from hypersnn_codegen.evaluation.verify import Comparison, compare
 
     compiled = CompiledModel(model, "digits")
     model.hidden[0].weight[3, 20] += 1 if model.hidden[0].weight[3, 20] < 127 else -1

@@ -589,8 +589,8 @@ def _tie_observations(model, rng, n=2000):
 
 
 def _c_equals_reference(model, name, rng, n=20000):
-    from hypersnn_codegen.evaluation.verify import (CompiledModel, Comparison, compare, edge_observations,
-                                                    random_observations)
+    from hypersnn_codegen.backends.host_c import CompiledModel
+    from hypersnn_codegen.evaluation.verify import Comparison, compare, edge_observations, random_observations
 
     compiled = CompiledModel(model, name)
     cmp = Comparison()

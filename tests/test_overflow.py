@@ -13,7 +13,8 @@ import pytest
 from hypersnn_codegen.codegen.render import render
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.model.layers import INT32_MAX, INT64_MAX, IntegerReadout, SpikingLinear, accumulator_ctype
-from hypersnn_codegen.evaluation.verify import CompiledModel, Comparison, compare, edge_observations
+from hypersnn_codegen.backends.host_c import CompiledModel
+from hypersnn_codegen.evaluation.verify import Comparison, compare, edge_observations
 
 from conftest import random_integer_model
 

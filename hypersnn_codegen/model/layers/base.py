@@ -137,6 +137,11 @@ class WeightMatrix:
     def width(self) -> int:
         return self.n_out
 
+    def weight_and_bias_bytes(self, bits: int) -> int:
+        """Its weights and one bias per output at `bits` each, in whole bytes: the
+        parameter memory the paper's Table 5 counts."""
+        return (self.n_in + 1) * self.n_out * ((bits + 7) // 8)
+
 
 class PerInput:
     """For a kind that maps each model input on its own, by a per-input `scale`."""

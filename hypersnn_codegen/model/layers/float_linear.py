@@ -88,7 +88,7 @@ class FloatLinear(WeightMatrix, PreAndOutputTrace, Layer):
 
     @property
     def param_bytes(self) -> int:
-        return 4 * (self.n_in + 1) * self.n_out
+        return self.weight_and_bias_bytes(32)
 
     @property
     def table_bytes(self) -> int:

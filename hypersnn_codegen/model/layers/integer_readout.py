@@ -75,7 +75,7 @@ class IntegerReadout(WeightMatrix, Layer):
 
     @property
     def param_bytes(self) -> int:
-        return (self.n_in + 1) * self.n_classes * ((self.weight_bits + 7) // 8)
+        return self.weight_and_bias_bytes(self.weight_bits)
 
     @property
     def paired(self) -> PairedWeights | None:

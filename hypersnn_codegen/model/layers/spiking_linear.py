@@ -137,7 +137,7 @@ class SpikingLinear(WeightMatrix, Layer):
     @property
     def param_bytes(self) -> int:
         """Weights and biases at their bit width (Table 5 of the paper counts these)."""
-        return (self.n_in + 1) * self.n_out * ((self.weight_bits + 7) // 8)
+        return self.weight_and_bias_bytes(self.weight_bits)
 
     @property
     def paired(self) -> PairedWeights | None:
