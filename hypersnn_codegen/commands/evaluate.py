@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hypersnn_codegen.commands.options import (add_backend, add_episodes, add_json, add_max_steps, add_models,
-                                               add_quiet, add_seed, command_line)
+from hypersnn_codegen.commands.options import (add_backend, add_env, add_episodes, add_json, add_max_steps,
+                                               add_models, add_quiet, add_seed, command_line, use_env)
 from hypersnn_codegen.fileio import check_directory, check_file, write_json
 
 NAME = "evaluate"
@@ -22,6 +22,7 @@ def add_parser(sub) -> None:
     add_seed(ev, "seed of the first episode (default 0)")
     add_max_steps(ev, "episode step cap (default: the paper's cap for the task, e.g. CartPole 2000)")
     add_backend(ev)
+    add_env(ev)
     ev.add_argument("--data", default=None, metavar="SOURCE",
                     help="classifiers: the data source whose test set to score (default: the one the "
                          "checkpoint names)")
@@ -40,6 +41,7 @@ def run(a) -> int:
         check_directory(a.plots, "--plots")  # before the run, not after it
     if a.json:
         check_file(a.json, "--json")
+    use_env(a, a.models)
 
     results = []
     for path in a.models:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hypersnn_codegen.commands.options import add_json, add_models, add_quiet, nonnegative
+from hypersnn_codegen.commands.options import add_env, add_json, add_models, add_quiet, nonnegative, use_env
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.fileio import check_file, write_json
 
@@ -28,6 +28,7 @@ def add_parser(sub) -> None:
     mc.add_argument("--random", type=nonnegative, default=10_000, help="random inputs (default 10000)")
     mc.add_argument("--seed", type=nonnegative, default=0)
     mc.add_argument("--opt", choices=("-Os", "-O2"), default="-Os", help="optimisation level (default -Os)")
+    add_env(mc)
     add_json(mc, "write the results as JSON", metavar="FILE")
     mc.add_argument("--keep", default=None, metavar="DIR",
                     help="keep each run's firmware in DIR/MODEL-TARGET: the sources, the compiler commands, "
@@ -64,6 +65,7 @@ def run(a) -> int:
         check_tools(t)
     if a.json:
         check_file(a.json, "--json")  # before hours of builds, not after them
+    use_env(a, a.models, runs_episodes="trace" in inputs)  # only the trace inputs run episodes
     runs = [(path, t) for path in a.models for t in targets]
     keeps: list[Path | None] = [None] * len(runs)
     if a.keep:

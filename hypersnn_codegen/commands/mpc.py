@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from hypersnn_codegen.commands.options import add_backend, add_episodes, add_json, add_max_steps, add_quiet, add_seed
+from hypersnn_codegen.commands.options import (add_backend, add_env, add_episodes, add_json, add_max_steps, add_quiet,
+                                               add_seed, use_env)
 from hypersnn_codegen.fileio import check_file, write_json
 from hypersnn_codegen.limits import MAX_LOOKAHEAD
 
@@ -23,6 +24,7 @@ def add_parser(sub) -> None:
     add_seed(mp, "first episode seed and noise seed (default 0)")
     add_max_steps(mp, "episode cap (default 2000, the paper's)", default=2000)
     add_backend(mp, help=None)
+    add_env(mp)
     mp.add_argument("--baseline", default=None, metavar="MODEL",
                     help="the mlp-fp32 checkpoint to compare energy with (default: an FP32 network of the "
                          "same shape, which costs the same)")
@@ -37,6 +39,7 @@ def run(a) -> int:
 
     if a.json:
         check_file(a.json, "--json")  # before the run, not after it
+    use_env(a, [a.model])
     result = mpc_table(a.model, parse_steps(a.steps), parse_noise(a.noise), episodes=a.episodes, seed=a.seed,
                        max_steps=a.max_steps, backend=a.backend, baseline=a.baseline, progress=not a.quiet)
     print(table_text(result), end="")

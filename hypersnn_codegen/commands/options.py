@@ -1,6 +1,7 @@
 """What the subcommands share: the parser that turns argparse's errors into one line, the
 bounded whole-number types, and the options several commands take (--seed, --episodes,
---max-steps, --backend, --json, --quiet, MODEL...), each defined once here. A command states
+--max-steps, --backend, --json, --quiet, MODEL..., --env of the commands that run a
+model's episodes), each defined once here. A command states
 only its own help text where its meaning differs (--seed is "seed for everything" in train).
 """
 
@@ -116,6 +117,39 @@ def add_json(p: argparse.ArgumentParser, help: str, metavar: str | None = None) 
 
 def add_quiet(p: argparse.ArgumentParser, help: str = "no progress bar") -> None:
     p.add_argument("--quiet", action="store_true", help=help)
+
+
+def env_help() -> str:
+    """The module:EnvId form of --env, as every command's help states it."""
+    return ("module:EnvId (imports module, which registers EnvId: your own environment; "
+            "module on PYTHONPATH or installed)")
+
+
+def add_env(p: argparse.ArgumentParser) -> None:
+    """--env module:EnvId on a command that runs a model's episodes: the one way a module
+    gets imported for a checkpoint (its file names the id only, and is never imported)."""
+    p.add_argument("--env", action="append", default=None, metavar="MODULE:ENVID",
+                   help="import MODULE first, so that it registers EnvId: needed for a model of your own "
+                        "environment (trained with --env MODULE:EnvId); repeat for several")
+
+
+def use_env(a: argparse.Namespace, models: list[str], runs_episodes: bool = True) -> None:
+    """Import each --env module the user typed; then, if the command runs episodes, refuse in
+    one line (naming the --env to pass) a control model whose environment is not registered.
+    Every model is read (and validated) here, before any work starts."""
+    # late: gymnasium and torch take seconds to import, which --help does not need
+    from hypersnn_codegen.envs.gym_env import resolve_env, unregistered_hint
+    from hypersnn_codegen.envs.problem import is_classifier
+    from hypersnn_codegen.model.checkpoint import read
+
+    for text in a.env or []:
+        resolve_env(text)
+    if not runs_episodes:
+        return
+    for path in models:
+        ck = read(path)
+        if not is_classifier(ck["task"]):
+            unregistered_hint(ck["task"], ck["metadata"], str(path))
 
 
 def config_names(annotate: dict[str, str] | None = None) -> str:

@@ -3,7 +3,7 @@ post-training int8 quantization (training/quantize_int8.py: TFLite's int8 scheme
 
 from __future__ import annotations
 
-from hypersnn_codegen.commands.options import add_seed, command_line, whole
+from hypersnn_codegen.commands.options import add_env, add_seed, command_line, use_env, whole
 from hypersnn_codegen.fileio import check_file
 from hypersnn_codegen.limits import MAX_CALIBRATION_EPISODES
 
@@ -24,6 +24,7 @@ def add_parser(sub) -> None:
                    metavar="N", help="closed-loop episodes of the FP32 policy whose observations set the "
                                      "ranges (default 100; seeds from training's range, never a test seed)")
     add_seed(q, "first calibration episode's seed offset (default 0)")
+    add_env(q)
     q.set_defaults(func=run)
 
 
@@ -33,6 +34,7 @@ def run(a) -> int:
     from hypersnn_codegen.training.quantize_int8 import quantize_file
 
     check_file(a.out, "--out")  # before the episodes, not after them
+    use_env(a, [a.model])
     quantize_file(a.model, a.out, per_channel=a.per_channel, episodes=a.calibration_episodes, seed=a.seed,
                   command=command_line(a))
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from hypersnn_codegen.commands.options import add_episodes, add_max_steps, add_models, add_seed
+from hypersnn_codegen.commands.options import add_env, add_episodes, add_max_steps, add_models, add_seed, use_env
 from hypersnn_codegen.fileio import check_file, write_file
 
 NAME = "report"
@@ -27,6 +27,7 @@ def add_parser(sub) -> None:
     add_episodes(r, "episodes for --spike-rate measured (default 100)")
     add_seed(r, "seed of the first measured episode (default 0)")
     add_max_steps(r, "episode step cap for measuring (default: the paper's cap for the task)")
+    add_env(r)
     r.add_argument("--energy-table", default=None, metavar="FILE",
                    help="JSON energy table (pJ per operation kind, with its source) instead of the "
                         "built-in 45 nm table; layout in docs/energy.md")
@@ -41,6 +42,7 @@ def run(a) -> int:
 
     if a.out:
         check_file(a.out, "--out")  # before the run, not after it
+    use_env(a, a.models, runs_episodes=a.spike_rate == "measured")
     result = report(a.models, spike_rate=a.spike_rate, episodes=a.episodes, seed=a.seed,
                     max_steps=a.max_steps, energy_table=a.energy_table)
     if a.format == "json":

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hypersnn_codegen.commands.options import (add_backend, add_episodes, add_max_steps, add_models, add_quiet,
-                                               add_seed, command_line, whole)
+from hypersnn_codegen.commands.options import (add_backend, add_env, add_episodes, add_max_steps, add_models,
+                                               add_quiet, add_seed, command_line, use_env, whole)
 from hypersnn_codegen.fileio import check_directory
 from hypersnn_codegen.limits import MAX_JOBS
 
@@ -26,6 +26,7 @@ def add_parser(sub) -> None:
     add_seed(rb, "first episode seed and noise seed (default 0)")
     add_max_steps(rb, "episode step cap (default: the paper's cap for the task)")
     add_backend(rb)
+    add_env(rb)
     rb.add_argument("--out", default="robustness", metavar="DIR", help="output directory (default robustness/)")
     rb.add_argument("--jobs", type=whole(1, MAX_JOBS), default=None,
                     help="worker processes (default: one per CPU); results do not depend on it")
@@ -41,8 +42,9 @@ def run(a) -> int:
     levels = parse_levels(a.levels) if a.levels else None
     out = Path(a.out)
     check_directory(out, "--out")  # before the sweep, not after it
+    use_env(a, a.models)
     result = sweep(a.models, kinds, levels, episodes=a.episodes, seed=a.seed, backend=a.backend,
-                   max_steps=a.max_steps, progress=not a.quiet, jobs=a.jobs)
+                   max_steps=a.max_steps, progress=not a.quiet, jobs=a.jobs, envs=a.env or [])
     written = write_outputs(result, out, command_line(a))
     print(summary_table(result))
     print(f"\n{len(result['results'])} cells in {result['wall_time_s']:.1f} s; wrote "

@@ -6,7 +6,8 @@ import argparse
 import subprocess
 import sys
 
-from hypersnn_codegen.commands.options import add_episodes, add_json, add_max_steps, add_quiet, add_seed, whole
+from hypersnn_codegen.commands.options import (add_env, add_episodes, add_json, add_max_steps, add_quiet, add_seed,
+                                               use_env, whole)
 from hypersnn_codegen.fileio import check_file, write_json
 from hypersnn_codegen.limits import MAX_STEPS
 
@@ -32,6 +33,7 @@ def add_parser(sub) -> None:
     v.add_argument("--data", default=None, metavar="SOURCE",
                    help="classifiers: the data source whose test set to compare on (default: the one the "
                         "checkpoint names)")
+    add_env(v)
     add_json(v, "write the results as JSON to this file")
     v.add_argument("--name", default=None, help=argparse.SUPPRESS)
     add_quiet(v)
@@ -46,6 +48,7 @@ def run(a) -> int:
 
     if a.json:
         check_file(a.json, "--json")  # before the run, not after it
+    use_env(a, [a.model])
     if a.sanitize and not sanitizer_loaded():
         # the sanitized library needs the ASan runtime loaded before anything else: run
         # this same command again in a process that preloads it

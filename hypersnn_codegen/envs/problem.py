@@ -2,7 +2,8 @@
 task (a Gymnasium id, run for episodes up to a step cap) or a classifier ("classify:NAME",
 scored on its data set's test set, in percent correct).
 
-The default cap is the paper's for the task (tasks.py), not Gymnasium's. One accuracy
+The default cap is the paper's for a preset task (tasks.py), not Gymnasium's; for any other
+environment the one its checkpoint recorded at training. One accuracy
 formula (percent_correct) serves every command, so train-classifier's metadata, evaluate,
 verify and report give equal floats.
 """
@@ -13,17 +14,23 @@ import numpy as np
 
 from hypersnn_codegen.envs.datasets import load
 from hypersnn_codegen.envs.rollout import registered_spec
-from hypersnn_codegen.envs.tasks import TASKS
+from hypersnn_codegen.envs.tasks import DEFAULT_MAX_STEPS, TASKS
 from hypersnn_codegen.errors import HypersnnError
 
 CLASSIFIER_PREFIX = "classify:"  # a classifier checkpoint's task: "classify:" + data set name
 
 
-def default_max_steps(env_id: str) -> int:
-    """The episode cap of a control task: the paper's for a known task, else Gymnasium's."""
+def default_max_steps(env_id: str, metadata: dict | None = None) -> int:
+    """The episode cap of a control task: the one its checkpoint's metadata records
+    (`metadata`: a validated checkpoint's; a task that is not a preset records its cap at
+    training, tasks.settings_metadata), else the paper's for a preset, else Gymnasium's
+    max_episode_steps, else tasks.DEFAULT_MAX_STEPS."""
+    settings = (metadata or {}).get("task_settings")
+    if isinstance(settings, dict) and "eval_max_steps" in settings:
+        return int(settings["eval_max_steps"])
     if env_id in TASKS:
         return TASKS[env_id].eval_max_steps
-    return int(registered_spec(env_id).max_episode_steps or 1000)
+    return int(registered_spec(env_id).max_episode_steps or DEFAULT_MAX_STEPS)
 
 
 def is_classifier(task: str) -> bool:

@@ -4,6 +4,7 @@ The set of episodes is fixed by (env id, seed, number of episodes, step cap): al
 of a chunk start with one `reset(seed=...)`, so the same arguments give the same initial
 states, and every episode starts from a distinct one. Episodes end at termination or at
 `max_steps`; finished environments are masked (their automatic resets are ignored).
+Observations reach the policy as float32 (`as_policy_input`).
 """
 
 from __future__ import annotations
@@ -37,6 +38,13 @@ def registered_spec(env_id: str) -> gym.envs.registration.EnvSpec:
         raise HypersnnError(f"task {env_id!r} is not a registered Gymnasium environment here "
                             "(a task named in a checkpoint is looked up, never imported)")
     return spec
+
+
+def as_policy_input(obs) -> np.ndarray:
+    """Observations as the policy takes them: float32, the type of the C entry's input. An
+    environment with float64 (or float16) observations is seen rounded to float32, by the
+    reference, the C and the teacher's labels alike (a float32 one is passed unchanged)."""
+    return np.asarray(obs, dtype=np.float32)
 
 
 def make_vector_env(env_id: str, n: int, max_steps: int) -> gym.vector.VectorEnv:
@@ -75,6 +83,7 @@ def run_groups(policy: Callable[[np.ndarray], np.ndarray], env_id: str, groups: 
                 n = min(chunk, group.episodes - start)
                 env = make_vector_env(env_id, n, max_steps)
                 obs, _ = env.reset(seed=group.seed + start)
+                obs = as_policy_input(obs)
                 fn = group.perturb(start) if group.perturb is not None else None
                 chunks.append([g, start, n, env, fn, obs, np.zeros(n, dtype=bool), np.zeros(n, dtype=np.float64)])
         total_steps = 0
@@ -96,7 +105,8 @@ def run_groups(policy: Callable[[np.ndarray], np.ndarray], env_id: str, groups: 
                 actions = np.zeros(c[2], dtype=np.int64)
                 actions[active] = a[k:k + len(o)]
                 k += len(o)
-                c[5], r, term, trunc, _ = c[3].step(actions)
+                obs, r, term, trunc, _ = c[3].step(actions)
+                c[5] = as_policy_input(obs)
                 c[7] += np.where(active, r, 0.0)
                 total_steps += int(active.sum())
                 newly = (term | trunc) & active

@@ -100,7 +100,7 @@ def evaluate_model(path: str, episodes: int = 100, seed: int = 0, max_steps: int
         raise HypersnnError(f"--data {data}: {path} is a control policy ({ck['task']}), not a classifier; "
                             "--data names a classifier's test set")
     if not classifier:
-        cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
+        cap = default_max_steps(ck["task"], ck["metadata"]) if max_steps is None else max_steps
         if cap < 1:
             raise HypersnnError(f"--max-steps {cap}: expected >= 1")
     policy = batch_policy(model, backend, default_name(path))

@@ -269,7 +269,7 @@ def report(paths: list[str], spike_rate: str = "worst", episodes: int = 100, see
                 entry["accuracy"] = {"accuracy": meta["test_accuracy"], "samples": meta.get("test_samples"),
                                      "source": "checkpoint metadata (train-classifier's test set)"}
         elif spike_rate == "measured":
-            cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
+            cap = default_max_steps(ck["task"], ck["metadata"]) if max_steps is None else max_steps
             activity, reward = measure_activity(model, ck["task"], episodes, seed, cap)
             entry["reward"] = dict(reward, source="measured by this report (reference)")
         else:

@@ -29,9 +29,10 @@ from hypersnn_codegen.backends.choose import batch_policy, check_backend
 from hypersnn_codegen.codegen.render import default_name
 from hypersnn_codegen.configs import CONFIGS
 from hypersnn_codegen.envs.noise import KINDS, LABELS, add_noise, check_kind, noise_rng, sample
-from hypersnn_codegen.envs.problem import default_max_steps
+from hypersnn_codegen.envs.problem import default_max_steps, is_classifier
 from hypersnn_codegen.envs.rollout import EpisodeGroup, run_groups
-from hypersnn_codegen.envs.tasks import TASKS
+from hypersnn_codegen.envs.gym_env import resolve_env
+from hypersnn_codegen.envs.tasks import checkpoint_task
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.fileio import write_file, write_set
 from hypersnn_codegen.limits import MAX_LEVELS, MAX_RESULTS_BYTES
@@ -106,6 +107,8 @@ def line_label(cell: dict) -> str:
 def _run_job(job: dict, progress_queue=None) -> list[dict]:
     """One model under some (noise, level) cells: every cell's episodes side by side."""
     path, seed, episodes, cap = job["path"], job["seed"], job["episodes"], job["max_steps"]
+    for text in job["envs"]:  # a spawned worker imports the --env modules the user typed again
+        resolve_env(text)
     ck = read(path)
     model = build_model(ck)
     policy = batch_policy(model, job["backend"], default_name(path))
@@ -184,25 +187,28 @@ def _run_pool(work: list[dict], jobs: int, bar) -> list[dict]:
 
 def sweep(paths: list[str], kinds: list[str], levels: list[float] | None = None, episodes: int = 100,
           seed: int = 0, backend: str = "reference", max_steps: int | None = None,
-          progress: bool = True, jobs: int | None = None) -> dict:
+          progress: bool = True, jobs: int | None = None, envs: list[str] = ()) -> dict:
     """jobs: worker processes (default: the CPUs this process may use). The work is split
-    by model and noise kind; a cell's result does not depend on the split."""
+    by model and noise kind; a cell's result does not depend on the split. envs: the
+    --env texts the user typed ("module:EnvId"), imported again by each worker process.
+    The noise scale and default levels are the checkpoint's task settings (the preset's, or
+    those its metadata records: tasks.checkpoint_task)."""
     if episodes < 1:
         raise HypersnnError(f"--episodes {episodes}: expected >= 1")
     check_backend(backend)
     work = []
     for path in paths:
         ck = read(path)
-        task = TASKS.get(ck["task"])
-        if task is None:
-            raise HypersnnError(f"{path}: task {ck['task']!r} has no noise settings")
+        if is_classifier(ck["task"]):
+            raise HypersnnError(f"{path}: task {ck['task']!r} is a classifier; robustness runs control episodes")
+        task = checkpoint_task(ck)
         n_in = int(ck["architecture"]["n_inputs"])
         scale = list(task.noise_scale) if task.noise_scale is not None else [1.0] * n_in
-        cap = default_max_steps(ck["task"]) if max_steps is None else max_steps
+        cap = default_max_steps(ck["task"], ck["metadata"]) if max_steps is None else max_steps
         for kind in kinds:
             cells = [(kind, float(level)) for level in (levels if levels is not None else task.noise_levels[kind])]
             work.append({"path": str(path), "seed": seed, "episodes": episodes, "max_steps": cap,
-                         "backend": backend, "scale": scale, "cells": cells})
+                         "backend": backend, "scale": scale, "cells": cells, "envs": list(envs)})
     total = sum(len(j["cells"]) for j in work) * episodes
     jobs = max(1, min(jobs or len(os.sched_getaffinity(0)), len(work)))
     bar = tqdm(total=total, desc="robustness", unit="ep", disable=not progress, dynamic_ncols=True)

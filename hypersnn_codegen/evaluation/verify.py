@@ -197,7 +197,7 @@ def verify(model_path: str, episodes: int = 100, max_steps: int | None = None, s
     if classifier:
         episodes, max_steps = 0, 1  # no episodes: the test set is the closed loop's counterpart
     if max_steps is None:
-        max_steps = default_max_steps(task)
+        max_steps = default_max_steps(task, ck["metadata"])
     if max_steps < 1:
         raise HypersnnError(f"--max-steps {max_steps}: expected >= 1")
     if sanitize and not sanitizer_loaded():

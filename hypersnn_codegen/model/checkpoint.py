@@ -27,7 +27,11 @@ is ever executed. Layout (format_version 1):
                     network it was quantized from
     hdc             {"labels": uint8 [n_actions, width*T], "mask": uint8 [width*T]} or None
     metadata        dict: seed, timesteps, wall_time_s, evaluation reward, stages,
-                    package versions, command
+                    package versions, command; for a task that is not one of the four
+                    presets (or a preset with changed settings) also task_settings
+                    (envs/tasks.py settings_metadata: evaluation cap, early-stop reward,
+                    noise scale and levels, the input-range rule) and env_module (the module
+                    the user named in --env module:EnvId, only printed in a hint)
 
 `read` bounds the work a file can cause before anything of it is used (see its docstring
 and limits.py); `task` is an id, never "module:EnvId" (nothing read from a file imports
@@ -62,10 +66,11 @@ import numpy as np
 import torch
 
 from hypersnn_codegen.configs import CONFIGS, OUTPUTS
+from hypersnn_codegen.envs.names import is_module_name
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.fileio import read_regular_file
-from hypersnn_codegen.limits import (MAX_CHECKPOINT_BYTES, MAX_CONTAINER_ITEMS, MAX_NESTING, MAX_PARAMETERS, MAX_STRING,
-                     MAX_TENSOR_ELEMENTS, check_network)
+from hypersnn_codegen.limits import (MAX_CHECKPOINT_BYTES, MAX_CONTAINER_ITEMS, MAX_LEVELS, MAX_NESTING, MAX_PARAMETERS,
+                                     MAX_STEPS, MAX_STRING, MAX_TENSOR_ELEMENTS, check_network)
 from hypersnn_codegen.model.layers import (INT64_MAX, KINDS, FloatLinear, InputQuantizer, Int8Dense, Int8Input,
                                            SpikingLinear)
 from hypersnn_codegen.model.reference import FloatModel, IntegerModel, Model, model_of
@@ -296,9 +301,11 @@ def _check_task(f: _Fields, task: str) -> None:
 _METADATA_NUMBERS = ("eval_reward_mean", "eval_reward_std", "test_accuracy")
 _METADATA_COUNTS = ("eval_episodes", "eval_seed", "eval_max_steps", "test_samples")
 _METADATA_TEXT = ("data",)
+# and what commands read back: env_module (printed in the --env hint of an unregistered
+# environment, never imported) and task_settings (a non-preset task's cap and noise)
 
 
-def _check_metadata(f: _Fields, meta: dict) -> None:
+def _check_metadata(f: _Fields, meta: dict, n_inputs: int) -> None:
     for key in _METADATA_NUMBERS:
         if key in meta:
             v = meta[key]
@@ -314,6 +321,36 @@ def _check_metadata(f: _Fields, meta: dict) -> None:
             f.fail(f"metadata.{key}", f"has type {type(meta[key]).__name__}, expected str")
     if "test_accuracy" in meta and not 0 <= meta["test_accuracy"] <= 100:
         f.fail("metadata.test_accuracy", f"is {_short(meta['test_accuracy'])}, expected a percentage 0..100")
+    if "env_module" in meta and not is_module_name(meta["env_module"]):  # printed in an --env hint
+        f.fail("metadata.env_module", f"is {_short(meta['env_module'])}, expected a dotted Python module name")
+    if "task_settings" in meta:
+        _check_task_settings(f, meta["task_settings"], n_inputs)
+
+
+def _finite(v, low: float = -math.inf, high: float = math.inf) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and low <= v <= high
+
+
+def _check_task_settings(f: _Fields, ts, n_inputs: int) -> None:
+    """metadata.task_settings (tasks.settings_metadata): the settings of a task that is not a
+    preset, read back by evaluation, quantization and robustness (tasks.checkpoint_task)."""
+    where = "metadata.task_settings"
+    if not isinstance(ts, dict):
+        f.fail(where, f"has type {type(ts).__name__}, expected dict")
+    cap = ts.get("eval_max_steps")
+    if isinstance(cap, bool) or not isinstance(cap, int) or not 1 <= cap <= MAX_STEPS:
+        f.fail(f"{where}.eval_max_steps", f"is {_short(cap)}, expected a whole number in 1..{MAX_STEPS}")
+    solved = ts.get("solved_reward", "missing")
+    if solved is not None and not _finite(solved):
+        f.fail(f"{where}.solved_reward", f"is {_short(solved)}, expected a finite number or None")
+    scale = ts.get("noise_scale")
+    if not (isinstance(scale, list) and len(scale) == n_inputs and all(_finite(v, 0.0) for v in scale)):
+        f.fail(f"{where}.noise_scale", f"is {_short(scale)}, expected {n_inputs} finite numbers >= 0")
+    levels = ts.get("noise_levels")
+    if not (isinstance(levels, dict) and all(
+            isinstance(k, str) and isinstance(v, list) and len(v) <= MAX_LEVELS and all(_finite(x, 0.0) for x in v)
+            for k, v in levels.items())):
+        f.fail(f"{where}.noise_levels", f"is {_short(levels)}, expected {{kind: [levels >= 0, ...]}}")
 
 
 def validate(ck, where: str = "checkpoint") -> None:
@@ -362,7 +399,7 @@ def validate(ck, where: str = "checkpoint") -> None:
         bits = f.get(ck, key, key, int)
         if not 2 <= bits <= 32:
             f.fail(key, f"is {bits}, expected 2..32")
-    _check_metadata(f, f.get(ck, "metadata", "metadata", dict))
+    _check_metadata(f, f.get(ck, "metadata", "metadata", dict), n_in)
     InputQuantizer.check_checkpoint(f, ck, 0)  # input_range and input_scale: every config has them
 
     fp = f.get(ck, "float_params", "float_params", dict)

@@ -7,7 +7,7 @@ run `quantize_stage`.
    episodes of its task, from seeds in training's range (rollout.TRAIN_SEED_BASE + seed + k),
    so that no evaluation episode (seeds from 0) is seen.
 2. The input: per input j, the observed [min, max] cut to the task's useful range
-   [-m_j, m_j] (tasks.py input_range), widened to contain 0, gives (scale_j, zero point_j)
+   [-m_j, m_j] (tasks.checkpoint_task: a preset's input_range, else the checkpoint's), widened to contain 0, gives (scale_j, zero point_j)
    by TFLite's ChooseQuantizationParams.
 3. Each layer's output range: min/max of the FP32 network's activations on the calibration
    observations (after ReLU for the hidden layers, the Q-values for the last), the same rule.
@@ -33,7 +33,7 @@ import torch
 from hypersnn_codegen.configs import CONFIGS
 from hypersnn_codegen.envs.problem import is_classifier
 from hypersnn_codegen.envs.rollout import TRAIN_SEED_BASE, run_episodes
-from hypersnn_codegen.envs.tasks import get_task
+from hypersnn_codegen.envs.tasks import checkpoint_task
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.fileio import read_regular_file
 from hypersnn_codegen.limits import MAX_CHECKPOINT_BYTES
@@ -130,7 +130,7 @@ def calibration_observations(ck: dict, episodes: int = CALIBRATION_EPISODES, see
     policy = build_model(ck)
     seen: list[np.ndarray] = []
     run_episodes(policy.act_batch, ck["task"], episodes, TRAIN_SEED_BASE + seed,
-                 get_task(ck["task"]).eval_max_steps, on_step=lambda obs, _: seen.append(np.array(obs)))
+                 checkpoint_task(ck).eval_max_steps, on_step=lambda obs, _: seen.append(np.array(obs)))
     return np.concatenate(seen).astype(np.float32)
 
 
@@ -164,7 +164,7 @@ def quantize(ck: dict, obs: np.ndarray, per_channel: bool = False) -> Model:
     check_source(ck)
     fp32 = build_model(ck)
     obs = np.asarray(obs, dtype=np.float32)
-    m = np.asarray(get_task(ck["task"]).input_range, dtype=np.float64)
+    m = np.asarray(checkpoint_task(ck).input_range, dtype=np.float64)
     lo = np.maximum(obs.min(axis=0).astype(np.float64), -m)
     hi = np.minimum(obs.max(axis=0).astype(np.float64), m)
     inputs = [_params(a, b) for a, b in zip(lo, hi)]
@@ -266,7 +266,7 @@ def int8_metadata(source: dict, model: Model, stage: dict, command: str, started
     task's evaluation cap), the stages (the source's, then the int8 stage), the versions and
     the command; and the source model (its file's sha256 when it came from a file, the digest
     of its float parameters always, its recorded reward)."""
-    task = get_task(source["task"])
+    task = checkpoint_task(source)
     rewards, _ = run_episodes(model.act_batch, task.env_id, TEST_EPISODES, TEST_SEED, task.eval_max_steps)
     meta = source.get("metadata", {})
     return {

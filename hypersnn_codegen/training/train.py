@@ -26,21 +26,25 @@ default).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
+from typing import Sequence
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from hypersnn_codegen.configs import check_T, get_config, trained_config
+from hypersnn_codegen.envs.gym_env import check_spaces, env_module, resolve_env
 from hypersnn_codegen.envs.rollout import run_episodes
-from hypersnn_codegen.envs.tasks import Task, get_task
+from hypersnn_codegen.envs.tasks import (Task, auto_input_range, is_preset, saturation, settings_metadata,
+                                         settings_sources, task_for, with_input_range)
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.model.checkpoint import build_model, save
 from hypersnn_codegen.training.budget import FULL, QUICK, Budget, budget_name, control_work
 from hypersnn_codegen.training.convert import input_scale
 from hypersnn_codegen.training.episodes import collect, validate
+from hypersnn_codegen.training.hdc import PRUNE_TOLERANCE
 from hypersnn_codegen.training.pipeline import RewardScore, Source, run_stages, single_thread
 from hypersnn_codegen.training.progress import log as default_log
 from hypersnn_codegen.training.provenance import versions
@@ -90,7 +94,9 @@ def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng
 
 def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timesteps: int | None = None,
           T: int = 1, teacher_path: str | None = None, progress: bool = True, log=default_log,
-          command: str = "", budget: Budget = FULL) -> dict:
+          command: str = "", budget: Budget = FULL, hidden: Sequence[int] | None = None,
+          input_range: Sequence[float] | str | None = None, max_steps: int | None = None,
+          solved: float | None = None) -> dict:
     """Run the stages of `config` and write the checkpoint to `out`; returns the checkpoint.
 
     config: a configuration of configs.py: the float one (teacher -> float ReLU student),
@@ -98,8 +104,20 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
     HDC output (-> HDC labels in place of the readout).
     teacher_path: reuse the teacher saved there by an earlier run with the same task, seed
     and budget, or save this run's teacher there (configs of one task can share it).
+    env_id: a registered Gymnasium id or "module:EnvId" (imports module: the caller asked
+    for it); hidden, input_range (None: the preset's, else "auto"; "auto"; or m per input),
+    max_steps (the evaluation cap), solved (the early-stop reward): envs/tasks.py task_for.
+    A run whose settings are not a preset's records them in the metadata (task_settings,
+    env_module) for the commands after training.
     """
-    task = get_task(env_id)
+    typed, env_id = env_id, resolve_env(env_id)
+    module = env_module(typed)  # only recorded, as a hint for later commands
+    task = task_for(env_id, hidden=hidden, input_range=input_range, max_steps=max_steps, solved=solved)
+    preset = is_preset(task)
+    sources = settings_sources(task, max_steps, solved)
+    if not preset:
+        log(f"task {env_id}: spiking layers {list(task.hidden)}; {sources['text']}")
+    settled = task  # the settings the checkpoint records, before a budget's step cap
     if budget.max_steps is not None:
         task = dataclasses.replace(task, eval_max_steps=min(task.eval_max_steps, budget.max_steps))
     cfg = get_config(config)
@@ -130,20 +148,29 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         # the same generator state whether the teacher was trained or reused
         torch.manual_seed(seed)
 
-        probe = gym.make(task.env_id)
-        n_in, n_act = int(probe.observation_space.shape[0]), int(probe.action_space.n)
-        scale = input_scale(np.asarray(task.input_range), trained.bits)
+        n_in, n_act = check_spaces(task.env_id)
         net = PolicyNet(n_in, task.hidden, n_act, T, activation=trained.activation)
         data = DaggerData()
         data.add(collect(teacher.act, task, rng, budget.first_collect, epsilon=0.1))
+        if not preset:  # the input ranges: estimated from these teacher states, or checked on them
+            task, settled, rule = _input_ranges(task, settled, np.concatenate(data.obs), log)
+            task_meta = {"task_settings": settings_metadata(settled, rule, sources["record"]),
+                         **({"env_module": module} if module else {})}
+        scale = input_scale(np.asarray(task.input_range), trained.bits)
         spread = np.concatenate(data.obs).std(axis=0)
         net.input_gain.copy_(torch.as_tensor(1.0 / np.maximum(spread, 1e-6), dtype=torch.float32))
         source = dagger_source(teacher, data, task, seed, rng, budget, n_act)
-        hdc, stages = run_stages(net, task, scale, T, trained, source, control_work(budget), gen, progress, log)
+        work = control_work(budget)
+        if math.isinf(task.solved_reward):
+            # no solved reward to measure the HDC pruning tolerance by: 1 % of the teacher's
+            work = dataclasses.replace(work, prune_tolerance=PRUNE_TOLERANCE * max(
+                abs(teacher_stage["reward_mean"]), 1.0))
+        hdc, stages = run_stages(net, task, scale, T, trained, source, work, gen, progress, log)
 
         final = build_model(checkpoint_dict(net, task, scale, T, trained, hdc))
         if cfg.quantizes:  # the int8 stage, as `hypersnn-codegen quantize` runs it
-            final, int8_stage = quantize_stage(checkpoint_dict(net, task, scale, T, trained, hdc), seed=seed)
+            source_ck = checkpoint_dict(net, task, scale, T, trained, hdc, None if preset else dict(task_meta))
+            final, int8_stage = quantize_stage(source_ck, seed=seed)
             stages.append(int8_stage)
             log(f"int8: {int8_stage['description']}")
         rewards, _ = run_episodes(final.act_batch, task.env_id, budget.test_episodes, 0, task.eval_max_steps)
@@ -157,6 +184,8 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
             "config": config, "T": T, "budget": budget_name(budget),
             "stages": [teacher_stage, *stages], "versions": versions(), "command": command,
         }
+        if not preset:
+            metadata.update(task_meta)
         ck = checkpoint_dict(net, task, scale, T, trained, hdc, metadata)
         if cfg.quantizes:
             ck = int8_checkpoint(ck, final, metadata)
@@ -164,3 +193,21 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         log(f"test: {rewards.mean():.1f} +- {rewards.std():.1f} over {budget.test_episodes} episodes (seeds from 0, "
             f"cap {task.eval_max_steps}); wall time {wall:.1f} s; wrote {out}")
         return ck
+
+
+def _input_ranges(task: Task, settled: Task, obs: np.ndarray, log) -> tuple[Task, Task, dict]:
+    """The input ranges of a task that is not a preset: estimated from the teacher's states
+    `obs` (tasks.auto_input_range) where its input_range is None (auto), else the given ones;
+    either way the fraction of these observed values they saturate is logged and recorded.
+    Returns (the training task, the settings to record, the rule's record)."""
+    if task.input_range is None:
+        m, rule = auto_input_range(obs)
+        how = (f"auto ({rule['margin']} x the {rule['percentile']}th percentile of |obs| per input over "
+               f"{rule['states']} teacher states)")
+    else:
+        m, rule = np.asarray(task.input_range), {"rule": "given"}
+        how = f"given (checked on {len(obs)} teacher states)"
+    rule["saturated_fraction"] = saturation(obs, m)
+    log(f"input range: {how}: [{', '.join(f'{v:.4g}' for v in m)}]; "
+        f"{100 * rule['saturated_fraction']:.2f} % of the observed values saturate")
+    return with_input_range(task, m), with_input_range(settled, m), rule
