@@ -30,7 +30,7 @@ PIPELINE = (
     ("codegen",),
     ("backends", "targets"),
     ("evaluation",),
-    ("commands",),
+    ("commands", "api"),
 )
 # the package itself (its __init__: __version__ and load()) and `python -m` are entry points
 # above every stage; importing only their dunder names (__version__) is allowed everywhere
@@ -150,7 +150,7 @@ def backward_imports(edges, package: str = PACKAGE) -> list[str]:
     """One line per import statement that reaches a later stage (the names it takes)."""
     bad: dict[str, list[str]] = {}
     for a, b, what, line in edges:
-        if b in (package, f"{package}.__main__") and what is not None and what.startswith("__"):
+        if _dunder_of_entry_point((a, b, what, line)):
             continue  # __version__
         sa, sb = stage(a, package), stage(b, package)
         if sa is None or sb is None:
@@ -160,9 +160,16 @@ def backward_imports(edges, package: str = PACKAGE) -> list[str]:
     return [f"{k}: {', '.join(v)}" if v else k for k, v in bad.items()]
 
 
+def _dunder_of_entry_point(edge) -> bool:
+    """`from hypersnn_codegen import __version__`: a constant of the package, not its API
+    (which the package's __init__ imports lazily from api.py)."""
+    _, target, what, _ = edge
+    return target in ENTRY_POINTS and what is not None and what.startswith("__")
+
+
 def test_no_import_cycles():
     _, edges = graph()
-    found = cycles(edges)
+    found = cycles([e for e in edges if not _dunder_of_entry_point(e)])
     assert not found, "import cycles:\n" + "\n".join(" <-> ".join(c) for c in found)
 
 
