@@ -102,7 +102,7 @@ def test_a_model_of_an_unregistered_env_names_the_env_to_pass_and_imports_nothin
                     ["robustness", model, "--episodes", "1", "--levels", "0", "--quiet", "--out", tmp_path / "rb"],
                     ["report", model, "--spike-rate", "measured", "--episodes", "1"]):
         r = _tool(*command, cwd=tmp_path, marker=marker)
-        _one_line_error(r, f"--env {BYO}", "not registered")
+        _one_line_error(r, f"--env {BYO}", "'ByoCart-v0' is not a registered Gymnasium environment here")
         assert not marker.exists(), (command, marker.read_text())
     # exporting and the worst-case report run no episode: no --env needed, nothing imported
     _ok(_tool("export", model, "--out", tmp_path / "c", cwd=tmp_path, marker=marker))

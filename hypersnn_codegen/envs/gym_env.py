@@ -107,10 +107,12 @@ def unregistered_hint(task: str, metadata: dict, where: str) -> None:
         return
     module = metadata.get("env_module") if isinstance(metadata, dict) else None
     if is_module_name(module):
-        raise HypersnnError(f"{where}: its environment {task!r} is not registered here; pass --env {module}:{task} "
-                            f"(the module it was trained with; a checkpoint never imports it)")
-    raise HypersnnError(f"{where}: its environment {task!r} is not registered here; pass --env MODULE:{task} "
-                        "with the module that registers it (a checkpoint never imports it)")
+        raise HypersnnError(f"{where}: {task!r} is not a registered Gymnasium environment here; pass --env "
+                            f"{module}:{task} (the module it was trained with: the checkpoint names it, and never "
+                            "imports it)")
+    raise HypersnnError(f"{where}: {task!r} is not a registered Gymnasium environment here; for your own "
+                        f"environment pass --env MODULE:{task} with the module that registers it (a checkpoint "
+                        "never imports one)")
 
 
 def _short(space) -> str:
