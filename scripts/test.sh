@@ -5,7 +5,10 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup-env.sh || exit 1
 # .venv/bin/pytest, not "python -m pytest": the tests must import the installed package
-.venv/bin/pytest -q "$@"
+# Test files run in parallel, one per core (at most 4: each worker holds torch in memory);
+# a file's tests stay in one worker, so its module fixtures are built once.
+workers=$(nproc); [ "$workers" -gt 4 ] && workers=4
+.venv/bin/pytest -q -n "$workers" --dist loadfile "$@"
 rc=$?
 if [ "$rc" -eq 5 ]; then
   echo "pytest collected no tests: failing" >&2
