@@ -49,3 +49,17 @@ def check_network(widths: list[int] | tuple[int, ...], what: str) -> None:
     if n > MAX_PARAMETERS:
         raise HypersnnError(f"{what}: {n} weights and biases; at most {MAX_PARAMETERS} are supported "
                             "(a microcontroller model is far smaller)")
+
+# A Stable-Baselines3 model file (`train --teacher MODEL.zip`, training/sb3.py). SB3 writes
+# six members (data, policy.pth, policy.optimizer.pth, pytorch_variables.pth,
+# _stable_baselines3_version, system_info.txt), stored uncompressed: a CartPole DQN
+# [64, 64] is 96 KB, its `data` 10 KB. The bounds hold the zip's directory, each member
+# and all of them together before anything is read or inflated.
+MAX_SB3_FILE_BYTES = 256 << 20  # the .zip file, read once into memory
+MAX_SB3_DIRECTORY_BYTES = 1 << 20  # its central directory (parsed before the members are listed)
+MAX_SB3_MEMBERS = 64  # members of the archive
+MAX_SB3_MEMBER_BYTES = 256 << 20  # declared (inflated) size of one member
+MAX_SB3_TOTAL_BYTES = 512 << 20  # declared sizes of all members together
+MAX_SB3_COMPRESSION_RATIO = 100  # inflated / compressed size of a compressed member (DEFLATE reaches ~1000)
+MAX_SB3_DATA_BYTES = 32 << 20  # the `data` JSON (its cloudpickled fields are base64 text: never unpickled)
+MAX_SB3_STATE_ELEMENTS = 4 * MAX_PARAMETERS  # all tensors of policy.pth (target and value networks too)

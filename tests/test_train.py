@@ -96,41 +96,6 @@ def test_quick_run_is_bounded_says_smoke_test_and_each_stage_bar_ends_at_100(tmp
         assert label in ends and ends[label].lstrip().startswith("100%"), (label, ends)
 
 
-def test_an_sb3_model_as_teacher_is_refused_in_one_line_without_unpickling(tmp_path):
-    """A Stable-Baselines3 save is recognised from its zip directory alone (a hand-made one
-    whose policy.pth would make a directory if it were unpickled, and a real one), and the
-    message says what --teacher takes; a torch.save teacher file is not mistaken for one."""
-    import os
-    import pickle
-    import zipfile
-
-    from stable_baselines3 import DQN
-
-    from conftest import run_cli
-    from hypersnn_codegen.training.teacher import is_sb3_zip
-
-    class Trap:
-        def __reduce__(self):
-            return os.mkdir, (str(tmp_path / "unpickled"),)
-
-    handmade = tmp_path / "handmade.zip"
-    with zipfile.ZipFile(handmade, "w") as z:
-        z.writestr("data", "{}")
-        z.writestr("policy.pth", pickle.dumps(Trap()))
-    real = tmp_path / "real.zip"
-    DQN("MlpPolicy", "CartPole-v1", device="cpu").save(real)
-    for teacher in (handmade, real):
-        out = tmp_path / "out.pt"
-        r = run_cli("train", "--env", "CartPole-v1", "--teacher", teacher, "--out", out, "--quiet")
-        lines = r.stderr.strip().splitlines()
-        assert r.returncode == 2 and len(lines) == 1, r.stderr
-        assert "a Stable-Baselines3 model" in lines[0] and "hypersnn-codegen train --teacher FILE" in lines[0]
-        assert not out.exists() and not (tmp_path / "unpickled").exists()
-    plain = tmp_path / "plain.pt"
-    torch.save({"format": "hypersnn-codegen-teacher", "state_dict": {}}, plain)
-    assert not is_sb3_zip(str(plain)) and is_sb3_zip(str(real))
-
-
 @pytest.mark.parametrize("config", ["mlp-fp32", "snn8"])
 def test_quick_runs_with_one_seed_give_the_identical_checkpoint(config, tmp_path):
     """Two quick runs of one seed, for the configurations the short run above does not

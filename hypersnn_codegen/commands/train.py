@@ -39,8 +39,9 @@ def add_parser(sub) -> None:
                    help=config_names({BASELINE: "FP32 MLP baseline"})
                    + " (x-bit input + x-bit SNN, with or without the HDC output; default snn8-hdc)")
     t.add_argument("--teacher", default=None, metavar="FILE",
-                   help="reuse the DQN teacher stored in FILE by an earlier run with the same task, "
-                        "seed and --timesteps, or store this run's teacher there")
+                   help="the teacher: a Stable-Baselines3 model (.zip: DQN, QR-DQN, PPO or A2C MlpPolicy, read "
+                        "without unpickling; 'convert my policy'), the DQN teacher stored in FILE by an earlier "
+                        "run with the same task, seed and --timesteps, or a new FILE to store this run's teacher")
     t.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
     add_seed(t, "seed for everything (default 0)")
     t.add_argument("--timesteps", type=steps_type, default=None,

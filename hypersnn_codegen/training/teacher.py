@@ -1,13 +1,16 @@
 """Stage 1, the teacher: a Stable-Baselines3 DQN float MLP (task.teacher: 256x256 for
 CartPole) trained on the task's shaped training reward; it stops once its greedy policy
 reaches the task's solved reward on the validation episodes, and the best validated
-network is kept. A teacher can be stored and reused by `train --teacher FILE`."""
+network is kept. A teacher can be stored and reused by `train --teacher FILE`, or be a
+Stable-Baselines3 model the user brings (`train --teacher MODEL.zip`, read by sb3.py
+without unpickling anything)."""
 
 from __future__ import annotations
 
 import copy
+import hashlib
+import io
 import time
-import zipfile
 
 import gymnasium as gym
 import numpy as np
@@ -17,10 +20,13 @@ from torch import nn
 from hypersnn_codegen.envs.rollout import TRAIN_SEED_BASE
 from hypersnn_codegen.envs.tasks import Task
 from hypersnn_codegen.errors import HypersnnError
+from hypersnn_codegen.fileio import read_regular_file
+from hypersnn_codegen.limits import MAX_SB3_FILE_BYTES
 from hypersnn_codegen.model.checkpoint import atomic_torch_save
 from hypersnn_codegen.training.budget import Budget
 from hypersnn_codegen.training.episodes import validate
 from hypersnn_codegen.training.progress import finish_bar, progress_bar
+from hypersnn_codegen.training.sb3 import SB3Teacher, is_sb3_archive, read_model
 
 
 class ShapedReward(gym.Wrapper):
@@ -74,31 +80,22 @@ def teacher_key(task: Task, seed: int, timesteps: int, budget: Budget) -> dict:
             "teacher_validation": budget.teacher_validation, "max_steps": budget.max_steps}
 
 
-def is_sb3_zip(path: str) -> bool:
-    """A Stable-Baselines3 save (model.save): a zip archive with a `data` member (JSON) and
-    `policy.pth`. Only the archive's directory is read, nothing is unpickled. (A torch.save
-    file is a zip archive too, with its members under one folder: never these names.)"""
+def load_teacher(path: str, task: Task, seed: int, timesteps: int, budget: Budget) -> tuple[Teacher | SB3Teacher, dict]:
+    """The teacher in `path`: a Stable-Baselines3 model (sb3.py; its observation space and
+    action count must be the environment's), or a teacher saved by an earlier
+    `train --teacher PATH` with the same task, seed and budget (so reusing it gives the same
+    checkpoint as retraining it)."""
+    raw = read_regular_file(path, MAX_SB3_FILE_BYTES, "teacher")
+    if is_sb3_archive(raw, f"--teacher {path}"):
+        return sb3_teacher(raw, path, task, seed, budget)
     try:
-        with zipfile.ZipFile(path) as z:
-            names = set(z.namelist())
-    except Exception:  # noqa: BLE001 - not a zip, or a damaged one: the torch.load after says so
-        return False
-    return {"data", "policy.pth"} <= names
-
-
-def load_teacher(path: str, task: Task, seed: int, timesteps: int, budget: Budget) -> tuple[Teacher, dict]:
-    """A teacher saved by an earlier `train --teacher PATH` with the same task, seed and
-    budget (so reusing it gives the same checkpoint as retraining it)."""
-    if is_sb3_zip(path):
-        raise HypersnnError(f"--teacher {path}: a Stable-Baselines3 model, which --teacher does not accept yet; "
-                            "it takes a teacher file written by an earlier `hypersnn-codegen train --teacher FILE` "
-                            "(a path that does not exist yet: this run trains the teacher and stores it there)")
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
+        obj = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
-        raise HypersnnError(f"--teacher {path}: not a readable teacher file ({type(e).__name__})") from None
+        raise HypersnnError(f"--teacher {path}: not a readable teacher file ({type(e).__name__}); it takes a "
+                            "Stable-Baselines3 model (.zip) or a teacher file an earlier `train --teacher FILE` "
+                            "wrote") from None
     if not isinstance(obj, dict) or obj.get("format") != TEACHER_FORMAT:
-        raise HypersnnError(f"--teacher {path}: not a hypersnn-codegen teacher file")
+        raise HypersnnError(f"--teacher {path}: not a hypersnn-codegen teacher file nor a Stable-Baselines3 model")
     want = teacher_key(task, seed, timesteps, budget)
     if obj.get("key") != want:
         raise HypersnnError(f"--teacher {path}: was trained for {obj.get('key')}, this run needs {want}")
@@ -109,6 +106,51 @@ def load_teacher(path: str, task: Task, seed: int, timesteps: int, budget: Budge
     except (RuntimeError, KeyError, TypeError) as e:
         raise HypersnnError(f"--teacher {path}: its network does not fit ({str(e).splitlines()[0]})") from None
     return Teacher(net), dict(obj["stage"], cached=True)
+
+
+def _check_observations(model, space, env_id: str, where: str) -> None:
+    """The model's observation space is the environment's: the same length, and the same
+    bounds wherever both give a finite one (SB3 1.x's gym wrote FLT_MAX or 2**31 - 2 where
+    Gymnasium now says inf; bounds are compared at float32's 7 digits, the text SB3 stores)."""
+    obs = model.observation
+    n = int(space.shape[0]) if len(space.shape) == 1 else -1
+    if obs.size != n:
+        raise HypersnnError(f"{where}: the model observes {obs.size} values, {env_id} gives {tuple(space.shape)}")
+    for side, mine, theirs in (("low", obs.low, space.low), ("high", obs.high, space.high)):
+        if mine is None:
+            continue
+        theirs = np.asarray(theirs, dtype=np.float64).reshape(-1)
+        both = np.isfinite(mine) & np.isfinite(theirs)
+        off = both & ~np.isclose(mine, theirs, rtol=1e-6, atol=1e-6)
+        if off.any():
+            i = int(np.flatnonzero(off)[0])
+            raise HypersnnError(f"{where}: the model's observation space differs from {env_id}'s: {side}[{i}] is "
+                                f"{mine[i]:.7g} in the model, {theirs[i]:.7g} in the environment (trained on "
+                                "another environment?)")
+
+
+def sb3_teacher(raw: bytes, path: str, task: Task, seed: int, budget: Budget) -> tuple[SB3Teacher, dict]:
+    """A Stable-Baselines3 model (`raw`, the bytes of `path`) as the teacher of `task`, and
+    its stage record: its reward measured here on the validation episodes of `seed`."""
+    t0 = time.time()
+    where = f"--teacher {path}"
+    model = read_model(raw, where)
+    probe = gym.make(task.env_id)
+    _check_observations(model, probe.observation_space, task.env_id, where)
+    n_act = int(getattr(probe.action_space, "n", -1))
+    if model.n_actions != n_act:
+        raise HypersnnError(f"{where}: the model has {model.n_actions} actions, {task.env_id} has "
+                            f"{n_act if n_act >= 0 else probe.action_space}")
+    teacher = SB3Teacher(model)
+    mean, std = validate(teacher.act, task, seed, 2 * budget.teacher_validation)
+    shown = str(path) if len(str(path)) <= 200 else "..." + str(path)[-197:]
+    return teacher, {"name": "teacher", "description": f"{model.description} from {shown} (SB3 {model.version})",
+                     "source": "stable-baselines3", "algorithm": model.algorithm, "net_arch": model.net_arch,
+                     "activation": model.activation, "sb3_version": model.version,
+                     "sha256": hashlib.sha256(raw).hexdigest(), "env_steps": model.env_steps,
+                     "best_step": model.env_steps, "reward_mean": mean, "reward_std": std,
+                     "validation_episodes": 2 * budget.teacher_validation, "cached": True,
+                     "wall_time_s": round(time.time() - t0, 1)}
 
 
 def save_teacher(path: str, teacher: Teacher, stage: dict, task: Task, seed: int, timesteps: int,
