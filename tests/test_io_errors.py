@@ -410,7 +410,12 @@ def test_a_closed_stdout_exits_141_without_a_traceback(tmp_path):
 
 def test_ctrl_c_in_robustness_is_one_line_and_writes_nothing(tmp_path):
     out = tmp_path / "rb"
-    p = subprocess.Popen([*CLI, "robustness", str(EXAMPLE), "--episodes", "300", "--jobs", "2", "--out", str(out)],
+    # four models: jobs (one per model and noise kind) long after the first one has finished,
+    # which is when the signal is sent; on a loaded machine a one-model run could end first,
+    # and a signal to an exited process says nothing about Ctrl-C
+    models = [EXAMPLE.parent / f"{c}.pt" for c in ("snn8-hdc", "snn8", "snn32", "mlp-fp32")]
+    p = subprocess.Popen([*CLI, "robustness", *map(str, models), "--episodes", "300", "--jobs", "2",
+                          "--out", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     os.set_blocking(p.stderr.fileno(), False)
     err = b""
@@ -419,6 +424,7 @@ def test_ctrl_c_in_robustness_is_one_line_and_writes_nothing(tmp_path):
         assert p.poll() is None and time.monotonic() < deadline, err.decode(errors="replace")
         time.sleep(0.1)
         err += p.stderr.read() or b""
+    assert p.poll() is None, err.decode(errors="replace")  # still running when Ctrl-C comes
     os.killpg(p.pid, signal.SIGINT)  # what Ctrl-C does: SIGINT to the whole process group
     try:
         p.wait(timeout=60)
