@@ -36,8 +36,8 @@ SHORT_CARTPOLE = dataclasses.replace(get_task("CartPole-v1"), eval_max_steps=100
 @pytest.fixture(scope="module")
 def sb3(tmp_path_factory):
     """Every SB3 model of these tests, trained once: name -> (path, the loaded SB3 model)."""
-    from sb3_contrib import QRDQN
     from stable_baselines3 import A2C, DQN, PPO
+    from stable_baselines3.common.sb2_compat.rmsprop_tf_like import RMSpropTFLike
     from torch import nn
 
     d = tmp_path_factory.mktemp("sb3")
@@ -49,7 +49,10 @@ def sb3(tmp_path_factory):
         "dqn": (DQN, "CartPole-v1", zoo_dqn, 2000),
         "ppo": (PPO, "CartPole-v1", dict(n_steps=256, batch_size=64, n_epochs=2), 512),
         "a2c": (A2C, "CartPole-v1", {}, 500),
-        "qrdqn": (QRDQN, "CartPole-v1", dict(learning_starts=100, policy_kwargs=dict(n_quantiles=10)), 1000),
+        # the zoo's A2C optimizer, a class of SB3's in the pickled policy_kwargs
+        "a2c-tflike": (A2C, "CartPole-v1", dict(policy_kwargs=dict(optimizer_class=RMSpropTFLike,
+                                                                   optimizer_kwargs=dict(eps=1e-5))), 500),
+        "qrdqn": (None, "CartPole-v1", dict(learning_starts=100, policy_kwargs=dict(n_quantiles=10)), 1000),
         # activation and net_arch given: policy_kwargs is then a pickled dict
         "ppo-relu": (PPO, "CartPole-v1", dict(n_steps=128, batch_size=64, n_epochs=1, policy_kwargs=dict(
             activation_fn=nn.ReLU, net_arch=dict(pi=[32, 16], vf=[8]))), 256),
@@ -57,9 +60,15 @@ def sb3(tmp_path_factory):
                      1000),
         "ppo-pendulum": (PPO, "Pendulum-v1", dict(n_steps=64, batch_size=64, n_epochs=1), 64),
     }
+    try:  # a test dependency (pyproject's test extra); without it only the QR-DQN case skips
+        from sb3_contrib import QRDQN
+    except ImportError:
+        del specs["qrdqn"]
+    else:
+        specs["qrdqn"] = (QRDQN, *specs["qrdqn"][1:])
     out = {}
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # small networks: threads only add contention (3.2 s for DQN, 33 s with 2)
+    torch.set_num_threads(1)  # small networks: more threads only contend for the shared 2 cores
     try:
         for name, (cls, env, kw, steps) in specs.items():
             model = cls("MlpPolicy", env, seed=0, device="cpu", verbose=0, **kw)
@@ -93,8 +102,10 @@ def teacher_of(path: Path) -> SB3Teacher:
     return SB3Teacher(read_model(path.read_bytes(), str(path)))
 
 
-@pytest.mark.parametrize("name", ["dqn", "ppo", "a2c", "qrdqn", "ppo-relu", "dqn-tanh"])
+@pytest.mark.parametrize("name", ["dqn", "ppo", "a2c", "a2c-tflike", "qrdqn", "ppo-relu", "dqn-tanh"])
 def test_actions_equal_sb3_predict(sb3, name):
+    if name not in sb3:
+        pytest.skip("sb3-contrib (QR-DQN) is not installed")
     path, model = sb3[name]
     obs = states()
     teacher = teacher_of(path)
@@ -105,7 +116,7 @@ def test_actions_equal_sb3_predict(sb3, name):
     # the margin is SB3's own Q gap or action-probability gap
     with torch.no_grad():
         x = torch.as_tensor(obs)
-        if name.startswith("ppo") or name == "a2c":
+        if name.startswith(("ppo", "a2c")):
             score = model.policy.get_distribution(x).distribution.probs.numpy()
         elif name == "qrdqn":
             score = model.policy.quantile_net(x).mean(dim=1).numpy()
@@ -116,9 +127,11 @@ def test_actions_equal_sb3_predict(sb3, name):
 
 
 def test_what_is_read_from_the_file(sb3):
-    reads = {name: read_model(sb3[name][0].read_bytes(), name) for name in ("dqn", "qrdqn", "ppo-relu", "dqn-tanh")}
+    reads = {name: read_model(sb3[name][0].read_bytes(), name) for name in ("dqn", "qrdqn", "ppo-relu", "dqn-tanh")
+             if name in sb3}
     assert reads["dqn"].description == "SB3 DQN MlpPolicy [64, 64] ReLU"
-    assert reads["qrdqn"].description == "SB3 QR-DQN MlpPolicy [64, 64] ReLU" and reads["qrdqn"].n_quantiles == 10
+    if "qrdqn" in reads:
+        assert reads["qrdqn"].description == "SB3 QR-DQN MlpPolicy [64, 64] ReLU" and reads["qrdqn"].n_quantiles == 10
     assert reads["ppo-relu"].description == "SB3 PPO MlpPolicy [32, 16] ReLU"
     assert reads["dqn-tanh"].description == "SB3 DQN MlpPolicy [32] Tanh"
     import stable_baselines3

@@ -66,12 +66,16 @@ _POLICY_CLASSES = {("stable_baselines3.dqn.policies", "DQNPolicy"): "q",
                    ("stable_baselines3.common.policies", "ActorCriticPolicy"): "actor-critic"}
 
 # policy_kwargs keys that do not change the greedy action of a Discrete MlpPolicy
-# (optimizer, initialisation, continuous-action and image options), and the ones read.
+# (optimizer, initialisation, continuous-action and image options; the features extractor
+# must be the plain flatten one, checked apart), and the ones read.
 _KWARGS_WITHOUT_EFFECT = {"optimizer_class", "optimizer_kwargs", "ortho_init", "log_std_init", "normalize_images",
                           "share_features_extractor", "full_std", "use_expln", "squash_output", "use_sde",
                           "sde_net_arch", "features_extractor_kwargs", "features_extractor_class"}
 _KWARGS_READ = {"net_arch", "activation_fn", "n_quantiles"}
 _FLATTEN = ("stable_baselines3.common.torch_layers", "FlattenExtractor")
+# modules of the optimizer classes a pickled policy_kwargs may refer to (A2C's zoo settings
+# use SB3's TF-like RMSprop)
+_OPTIMIZER_MODULES = ("torch.optim.", "stable_baselines3.common.sb2_compat.rmsprop_tf_like")
 
 # The state-dict keys of each kind of policy besides its action path (never used to act).
 _OTHER_KEYS = {"q": ("q_net_target.q_net.",), "quantile": ("quantile_net_target.quantile_net.",),
@@ -276,7 +280,7 @@ def _policy_kwargs(data: dict, where: str) -> PolicyKwargs:
     for module, name in blob_names:
         if module == _ACTIVATION_MODULE and name in ACTIVATIONS:
             pickled.add(name)
-        elif not (module.startswith("torch.optim.") or (module, name) == _FLATTEN):
+        elif not (module.startswith(_OPTIMIZER_MODULES) or (module, name) == _FLATTEN):
             raise HypersnnError(f"{where}: policy_kwargs refers to {short(module + '.' + name, 80)}, not an "
                                 "activation, optimizer or SB3's FlattenExtractor")
     if pickled != ({activation} if activation else set()):
