@@ -164,6 +164,23 @@ def test_cartpole_v0_trains_exports_and_verifies_bit_exact(tmp_path):
     assert v["max_steps"] == 200
 
 
+def test_a_third_party_environment_from_pypi_trains_exports_and_verifies_bit_exact(tmp_path):
+    """flappy-bird-gymnasium (a test dependency, pure Python): 180 float64 lidar inputs,
+    Discrete(2), no max_episode_steps (so the documented default cap of 1000) and no
+    reward_threshold (so no early stop); named as module:EnvId, imported because typed."""
+    env = "flappy_bird_gymnasium:FlappyBird-v0"
+    model = tmp_path / "flappy.pt"
+    _ok(_tool("train", "--env", env, "--hidden", "16", "--input-range", "auto", "--quick", "--quiet",
+              "--out", model, cwd=tmp_path))
+    ck = torch.load(model, weights_only=True)
+    assert ck["task"] == "FlappyBird-v0" and ck["architecture"]["n_inputs"] == 180
+    assert ck["metadata"]["env_module"] == "flappy_bird_gymnasium"
+    assert ck["metadata"]["task_settings"]["eval_max_steps"] == 1000
+    _one_line_error(_tool("verify", model, "--episodes", "1", cwd=tmp_path), f"--env {env}")
+    v, _ = _verify_bit_exact(model, tmp_path, "--env", env)
+    assert v["max_steps"] == 1000
+
+
 @pytest.mark.parametrize("env,space", [
     ("Pendulum-v1", "action space Box"),  # continuous actions
     ("byo_envs:ByoImage-v0", "observation space Box(0.0, 1.0, (8, 8)"),  # an image: a 2-D Box
