@@ -48,12 +48,20 @@ def _mountaincar_shaping(obs: np.ndarray, reward: float) -> float:
     return float(reward + 10.0 * abs(obs[1]))
 
 
-# rl-baselines3-zoo's DQN settings for Acrobot-v1 and LunarLander (the same recipe); the
-# default teacher of every environment that is not a preset (docs/training.md says why)
+# rl-baselines3-zoo's DQN settings for Acrobot-v1 and LunarLander (the same recipe)
 _ZOO_DQN = dict(net_arch=[256, 256], n_envs=1, learning_rate=6.3e-4, batch_size=128,
                 buffer_size=50_000, learning_starts=0, gamma=0.99,
                 target_update_interval=250, train_freq=4, gradient_steps=-1,
                 exploration_fraction=0.12, exploration_final_eps=0.1)
+# rl-baselines3-zoo's DQN settings for CartPole-v1: the default teacher of every environment
+# that is not a preset. Unshaped and untuned it solved CartPole-v0 in 31,000 steps and an
+# Acrobot-v1 that is not the preset in 41,000, where _ZOO_DQN left CartPole-v0 at 150 of
+# 195 after 100,000 (benchmarks/results/default_teacher.md, docs/training.md); half a
+# gradient step of 64 per environment step, a quarter of _ZOO_DQN's work per step.
+DEFAULT_DQN = dict(net_arch=[256, 256], n_envs=1, learning_rate=2.3e-3, batch_size=64,
+                   buffer_size=100_000, learning_starts=1000, gamma=0.99,
+                   target_update_interval=10, train_freq=256, gradient_steps=128,
+                   exploration_fraction=0.16, exploration_final_eps=0.04)
 
 
 @dataclass(frozen=True)
@@ -205,7 +213,7 @@ def task_for(env_id: str, *, hidden: Sequence[int] | None = None,
         env_id=env_id, hidden=DEFAULT_HIDDEN, input_range=None,
         eval_max_steps=int(spec.max_episode_steps or DEFAULT_MAX_STEPS),
         solved_reward=float(spec.reward_threshold) if spec.reward_threshold is not None else NO_EARLY_STOP,
-        shaping=None, teacher=_ZOO_DQN, timesteps=100_000, check_every=5000,
+        shaping=None, teacher=DEFAULT_DQN, timesteps=100_000, check_every=5000,
         noise_levels=DEFAULT_NOISE_LEVELS)
     changes = {}
     if hidden is not None:
@@ -326,7 +334,7 @@ def checkpoint_task(ck: dict) -> Task:
                                 for k, default in DEFAULT_NOISE_LEVELS.items()})
     if base is not None:
         return dataclasses.replace(base, **fields)
-    return Task(env_id=ck["task"], shaping=None, teacher=_ZOO_DQN, **fields)
+    return Task(env_id=ck["task"], shaping=None, teacher=DEFAULT_DQN, **fields)
 
 
 def _join(widths) -> str:
