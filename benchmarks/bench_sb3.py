@@ -142,6 +142,17 @@ def convert(algo: str, zip_path: Path) -> dict:
     }
 
 
+def combined_provenance(record: dict) -> dict:
+    """The record's own provenance, from its parts': the hypersnn-codegen commands it ran (the
+    SB3 training, Python, is in each sb3 part's), the commit and versions of the last one."""
+    parts = [record[a][step]["provenance"] for a in ("dqn", "ppo") if a in record
+             for step in ("train", "evaluate", "verify") if step in record[a]]
+    if not parts:  # no model converted (none reached 500): the SB3 runs' own provenance
+        parts = [record[a]["sb3"]["provenance"] for a in ("dqn", "ppo") if a in record]
+    return {"commit": parts[-1]["commit"], "command": [p["command"] for p in parts],
+            "versions": parts[-1]["versions"], "recorded": f"when the record was written, by {SCRIPT}"}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--algos", default="dqn,ppo")
@@ -163,6 +174,7 @@ def main() -> int:
             if attempts[-1]["reward_mean"] >= CAP:
                 entry.update(convert(algo, zip_path))
             record[algo] = entry
+            record["provenance"] = combined_provenance(record)
             RESULT.write_text(json.dumps(record, indent=2) + "\n")
     print(write_docs())
     return 0
@@ -186,7 +198,9 @@ def write_docs() -> str:
         met = ev["reward_mean"] >= TARGET and bad == 0
         rows.append(f"| SB3 {s['algorithm']} (zoo, {s['hyperparameters']['n_timesteps']:,} steps, seed {s['seed']}; "
                     f"{s['train_s']:.0f} s) | **{s['reward_mean']:.2f}** +- {s['reward_std']:.2f} ({tries}) | "
-                    f"{tr['teacher']['description']} | **{ev['reward_mean']:.2f}** +- {ev['reward_std']:.2f} "
+                    f"{tr['teacher']['description']}; validation reward {tr['teacher']['reward_mean']:.1f} "
+                    f"({tr['teacher']['validation_episodes']} episodes, cap {tr['train_test_max_steps']}) | "
+                    f"**{ev['reward_mean']:.2f}** +- {ev['reward_std']:.2f} "
                     f"(min {ev['reward_min']:.0f}) | {bad} | {tr['wall_s']:.0f} s | {'met' if met else 'MISSED'} |")
         lines += [f"- SB3 {s['algorithm']} reward: `{s['provenance']['command']}`, scored by "
                   f"`run_episodes(model.predict(obs, deterministic=True), '{ENV}', {EPISODES}, 0, {CAP})`",
@@ -220,6 +234,10 @@ def write_docs() -> str:
         f"({EPISODES} episodes, cap {CAP}) | mismatches | conversion wall time | target |",
         "|---|---|---|---|---|---|---|",
         *rows,
+        "",
+        "`train` distils the preset CartPole-v1 student, whose training and validation episodes run to the",
+        "paper's cap of 2000 steps; the SB3 policies, trained on 500-step episodes, are measured there as",
+        "teachers first (the validation reward above). Wall times are of niced runs on the shared machine.",
         "",
         "Each figure's command:",
         "",
