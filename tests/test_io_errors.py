@@ -416,7 +416,8 @@ def test_ctrl_c_in_robustness_is_one_line_and_writes_nothing(tmp_path):
     models = [EXAMPLE.parent / f"{c}.pt" for c in ("snn8-hdc", "snn8", "snn32", "mlp-fp32")]
     p = subprocess.Popen([*CLI, "robustness", *map(str, models), "--episodes", "300", "--jobs", "2",
                           "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                         env=dict(os.environ, PYTHONFAULTHANDLER="1"))  # SIGABRT dumps its threads
     os.set_blocking(p.stderr.fileno(), False)
     err = b""
     deadline = time.monotonic() + 240
@@ -426,13 +427,21 @@ def test_ctrl_c_in_robustness_is_one_line_and_writes_nothing(tmp_path):
         err += p.stderr.read() or b""
     assert p.poll() is None, err.decode(errors="replace")  # still running when Ctrl-C comes
     os.killpg(p.pid, signal.SIGINT)  # what Ctrl-C does: SIGINT to the whole process group
+    hung = False
     try:
         p.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        # seen once under load (issue 17's follow-up): keep where every thread of the tool was
+        hung = True
+        os.kill(p.pid, signal.SIGABRT)
+        time.sleep(3)
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
     os.set_blocking(p.stderr.fileno(), True)
     err = (err + p.stderr.read()).decode(errors="replace")
+    assert not hung, "no exit 60 s after Ctrl-C; the tool's threads then:\n" + \
+        "\n".join(l for l in err.replace("\r", "\n").splitlines() if not l.startswith("robustness:"))
     assert p.returncode == 130, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     lines = [l for l in err.replace("\r", "\n").splitlines() if l.strip() and not l.startswith("robustness:")]
