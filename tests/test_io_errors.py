@@ -417,7 +417,12 @@ def test_ctrl_c_in_robustness_is_one_line_and_writes_nothing(tmp_path):
     p = subprocess.Popen([*CLI, "robustness", *map(str, models), "--episodes", "300", "--jobs", "2",
                           "--out", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
-                         env=dict(os.environ, PYTHONFAULTHANDLER="1"))  # SIGABRT dumps its threads
+                         env=dict(os.environ, PYTHONFAULTHANDLER="1"),  # SIGABRT dumps its threads
+                         # as a shell starts a foreground job: SIGINT at its default. An ignored
+                         # signal stays ignored across exec, and the test process may ignore it
+                         # (a pytest-xdist worker did: the tool then never saw Ctrl-C, and its
+                         # stacks showed it still polling its workers 60 s later)
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     os.set_blocking(p.stderr.fileno(), False)
     err = b""
     deadline = time.monotonic() + 240
