@@ -24,18 +24,15 @@ import argparse
 import json
 import os
 import platform
-import shlex
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "classification"
 FIGURES = ROOT / "docs" / "classification"
-CLI = [sys.executable, "-m", "hypersnn_codegen"]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from provenance import provenance, stamp  # noqa: E402
+from provenance import provenance, run_cli, show, stamp  # noqa: E402
 
 # The compilers and emulators each command runs (recorded with their versions)
 TOOLS = {"evaluate": ("gcc",), "verify": ("gcc",), "mcu": ("arm-none-eabi-gcc", "qemu-system-arm")}
@@ -66,17 +63,8 @@ def commands(stem: str, config: str, T: int) -> dict[str, list[str]]:
     }
 
 
-def show(args: list[str]) -> str:
-    return "hypersnn-codegen " + " ".join(shlex.quote(a) for a in args)
-
-
 def run(args: list[str]) -> float:
-    t0 = time.perf_counter()
-    r = subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if r.returncode != 0:
-        sys.exit(f"failed (exit {r.returncode}): {show(args)}\n{r.stderr[-3000:]}{r.stdout[-2000:]}")
-    print(f"[{wall:6.1f} s] {show(args)}", flush=True)
+    wall = run_cli(args)
     record = next((args[i + 1] for i, a in enumerate(args) if a in ("--json", "--out") and args[i + 1].endswith(".json")),
                   None)
     if record is not None:

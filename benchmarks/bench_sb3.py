@@ -23,8 +23,6 @@ import argparse
 import json
 import os
 import platform
-import shlex
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -33,10 +31,9 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "out" / "sb3"
 RESULT = ROOT / "benchmarks" / "results" / "sb3.json"
 DOC = ROOT / "docs" / "sb3.md"
-CLI = [sys.executable, "-m", "hypersnn_codegen"]
 SCRIPT = "benchmarks/bench_sb3.py"
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from provenance import provenance  # noqa: E402
+from provenance import provenance, run_cli as run, show  # noqa: E402
 
 ENV, EPISODES, CAP, TARGET = "CartPole-v1", 100, 500, 475
 
@@ -55,20 +52,6 @@ ZOO = {
 
 def rel(p: Path) -> str:
     return str(p.relative_to(ROOT))
-
-
-def show(args: list[str]) -> str:
-    return "hypersnn-codegen " + " ".join(shlex.quote(a) for a in args)
-
-
-def run(args: list[str]) -> float:
-    t0 = time.perf_counter()
-    r = subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if r.returncode != 0:
-        sys.exit(f"failed (exit {r.returncode}): {show(args)}\n{r.stderr[-3000:]}{r.stdout[-2000:]}")
-    print(f"[{wall:6.1f} s] {show(args)}", flush=True)
-    return wall
 
 
 def sb3_command(algo: str, seed: int) -> str:

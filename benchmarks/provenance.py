@@ -16,7 +16,10 @@ from __future__ import annotations
 
 import json
 import platform
+import shlex
 import subprocess
+import sys
+import time
 from importlib import metadata
 from pathlib import Path
 
@@ -87,3 +90,24 @@ def backfill(path: Path, command: str | list[str], script: str) -> dict:
     return {"commit": last[0], "command": command, "versions": None,
             "recorded": f"afterwards from git log of {rel} (last changed {last[1]}); the command is the one "
                         f"{script} documents; versions were not recorded"}
+
+
+CLI = [sys.executable, "-m", "hypersnn_codegen"]  # the tool of this checkout's environment
+
+
+def show(args: list[str]) -> str:
+    """A hypersnn-codegen command as a user would type it (what a record names)."""
+    return "hypersnn-codegen " + " ".join(shlex.quote(a) for a in args)
+
+
+def run_cli(args: list[str]) -> float:
+    """Run `hypersnn-codegen ARGS` from the repository root; print it with its wall time and
+    return that, or stop the benchmark with the command's output if it fails."""
+    t0 = time.perf_counter()
+    r = subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if r.returncode != 0:
+        sys.exit(f"failed (exit {r.returncode}): {show(args)}\n{r.stderr[-3000:]}{r.stdout[-2000:]}")
+    print(f"[{wall:6.1f} s] {show(args)}", flush=True)
+    return wall
+

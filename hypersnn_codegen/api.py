@@ -34,6 +34,19 @@ def _whole(what: str, value, low: int, high: int) -> int:
     return value
 
 
+def _episode_options(episodes: int, least: int, seed: int, max_steps: int | None, env: str | None) -> None:
+    """The options of a command that runs a model's episodes (verify, evaluate), checked as
+    the CLI checks them; `env` ("module:EnvId") is imported here, as `--env` is."""
+    from hypersnn_codegen.envs.gym_env import resolve_env
+
+    _whole("episodes", episodes, least, MAX_EPISODES)
+    _whole("seed", seed, 0, MAX_SEED)
+    if max_steps is not None:
+        _whole("max_steps", max_steps, 1, MAX_STEPS)
+    if env is not None:
+        resolve_env(env)
+
+
 def _quiet(_message: str) -> None:
     pass
 
@@ -110,16 +123,10 @@ def verify(model, episodes: int = 100, max_steps: int | None = None, seed: int =
     loop episodes, edge values and random inputs; returns the dict `verify --json` writes
     (`mismatches`, `random_mismatches`, `edge_mismatches` are 0 when bit-exact).
     env: "module:EnvId" for a model of an environment that module registers."""
-    from hypersnn_codegen.envs.gym_env import resolve_env
     from hypersnn_codegen.evaluation.verify import verify as run_verify
 
-    _whole("episodes", episodes, 0, MAX_EPISODES)
-    _whole("seed", seed, 0, MAX_SEED)
+    _episode_options(episodes, 0, seed, max_steps, env)
     _whole("random_inputs", random_inputs, 0, MAX_STEPS)
-    if max_steps is not None:
-        _whole("max_steps", max_steps, 1, MAX_STEPS)
-    if env is not None:
-        resolve_env(env)
     return run_verify(str(_checkpoint(model, "verify(model)")), episodes=episodes, max_steps=max_steps,
                       seed=seed, random_inputs=random_inputs, progress=progress, log=log)
 
@@ -129,14 +136,8 @@ def evaluate(model, episodes: int = 100, max_steps: int | None = None, seed: int
     """`hypersnn-codegen evaluate`: the mean reward over `episodes` episodes from distinct
     seeded initial states (seeds from `seed`, never training's), acted on by the reference
     or, with backend="c", by the compiled C; returns the row `evaluate --json` writes."""
-    from hypersnn_codegen.envs.gym_env import resolve_env
     from hypersnn_codegen.evaluation.evaluate import evaluate_model
 
-    _whole("episodes", episodes, 1, MAX_EPISODES)
-    _whole("seed", seed, 0, MAX_SEED)
-    if max_steps is not None:
-        _whole("max_steps", max_steps, 1, MAX_STEPS)
-    if env is not None:
-        resolve_env(env)
+    _episode_options(episodes, 1, seed, max_steps, env)
     return evaluate_model(str(_checkpoint(model, "evaluate(model)")), episodes=episodes, seed=seed,
                           max_steps=max_steps, backend=backend)
