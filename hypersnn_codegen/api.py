@@ -107,13 +107,16 @@ def train(env: str, out: PathLike, config: str = "snn8-hdc", teacher: PathLike |
     return load(out)
 
 
-def export(model, out_dir: PathLike, name: str | None = None) -> list[Path]:
+def export(model, out_dir: PathLike, name: str | None = None, format: str = "header",
+           zip: bool = False) -> list[Path]:
     """`hypersnn-codegen export`: write the model as header-only C (out_dir/NAME.h and the
-    runtime header it includes); returns the files written. name: the C prefix of every
-    symbol (default: the checkpoint's file stem)."""
-    from hypersnn_codegen.codegen.render import export as render_export
+    runtime header it includes), or, with `format`, as an Arduino or PlatformIO library, a
+    CMake project or a NIR graph (docs/integration.md); with zip=True out_dir names the ZIP
+    file to write instead. Returns the files written. name: the C prefix of every symbol
+    (default: the checkpoint's file stem)."""
+    from hypersnn_codegen.codegen.formats import export as format_export
 
-    return render_export(_checkpoint(model, "export(model)"), out_dir, name)
+    return format_export(_checkpoint(model, "export(model)"), out_dir, name, fmt=format, as_zip=zip)
 
 
 def verify(model, episodes: int = 100, max_steps: int | None = None, seed: int = 0,

@@ -171,10 +171,13 @@ def write_json(path, data, what: str | None = None) -> Path:
 
 def write_set(files: dict[str, bytes | str], out_dir: str | os.PathLike, commit: str,
               what: str | None = "--out") -> list[Path]:
-    """Write `files` ({bare file name: contents}) into out_dir as one set whose commit
-    file is renamed last (module docstring). Returns the paths, in the order of `files`."""
-    if commit not in files or any(not _bare(n) for n in files):
-        raise ValueError("write_set: bare file names, the commit file among them")
+    """Write `files` ({relative path: contents}) into out_dir as one set whose commit
+    file is renamed last (module docstring). A path may name a subdirectory
+    ("src/policy.h"): it is staged at the same path inside the stage, and the directories
+    the renames need are created then and recorded, so that an undo removes them again.
+    Returns the paths, in the order of `files`."""
+    if commit not in files or any(not _relative(n) for n in files):
+        raise ValueError("write_set: relative file names (no '.', '..' or empty parts), the commit file among them")
     out = Path(out_dir)
     created: list[Path] = []
     stage = None
@@ -186,23 +189,28 @@ def write_set(files: dict[str, bytes | str], out_dir: str | os.PathLike, commit:
                 _clean_stale(out)
             stage = _create_stage(out)
             for name, text in files.items():
+                (stage / name).parent.mkdir(parents=True, exist_ok=True)
                 with _open_new(stage / name) as fh:
                     _write(fh, text)
-            _fsync_dir(stage)
+            for d in sorted({(stage / n).parent for n in files}, key=lambda p: -len(p.parts)):
+                _fsync_dir(d)
             staged = True
             _pause("staged")
             for name in [n for n in files if n != commit]:
                 if _same_file_contents(out / name, stage / name):
                     os.unlink(stage / name)  # already in place: nothing to replace
                     continue
-                _keep_old(out / name, stage)  # recorded before the rename, so _undo finds it
+                _keep_old(out, name, stage)  # recorded before the rename, so _undo finds it
                 os.replace(stage / name, out / name)
                 renamed = True
                 _pause("support")
             if renamed:
-                _fsync_dir(out)  # the support files are durable before the commit file moves
+                for d in sorted({(out / n).parent for n in files if n != commit}, key=lambda p: -len(p.parts)):
+                    _fsync_dir(d)  # the support files are durable before the commit file moves
+            _keep_dirs(out, commit, stage)
             os.replace(stage / commit, out / commit)
             committed = True
+            _fsync_dir((out / commit).parent)
             _fsync_dir(out)
             shutil.rmtree(stage, ignore_errors=True)
         return [out / n for n in files]
@@ -229,9 +237,20 @@ def _bare(name: str) -> bool:
     return bool(name) and name not in (".", "..") and "/" not in name and "\0" not in name
 
 
+def _relative(name: str) -> bool:
+    """A file of a set: a relative POSIX path of bare parts ("NAME.h", "src/NAME.h")."""
+    return isinstance(name, str) and not name.startswith("/") and all(_bare(p) for p in name.split("/"))
+
+
 def _bare_in(filename, out: Path) -> bool:
     """Whether an error's file name is one of the set's files in out (name it then)."""
-    return filename is not None and Path(str(filename)).parent == out and not _is_ours(filename)
+    if filename is None or _is_ours(filename):
+        return False
+    try:
+        Path(str(filename)).relative_to(out)
+    except ValueError:
+        return False
+    return True
 
 
 def _target(path: Path) -> Path:
@@ -354,19 +373,30 @@ def _clean_stale(directory: Path) -> None:
 
 
 def _stage_committed(stage: Path) -> bool:
-    """A stage holding nothing but its records of replaced files had its commit file renamed."""
+    """A stage holding no file but its records of replaced files had its commit file
+    renamed (the subdirectories its renamed files were staged in stay behind, empty)."""
     try:
-        return all(n in (_OLD, _ADDED) for n in os.listdir(stage))
+        for root, _dirs, names in os.walk(stage):
+            rel = Path(root).relative_to(stage).parts
+            if names and not (rel and rel[0] in (_OLD, _ADDED)):
+                return False
+        return True
     except OSError:
         return True
 
 
+_DIR_MARK = ".hypersnn-dir"  # in .added/: a directory the set's renames created
+
+
 def _undo(out: Path, stage: Path) -> bool:
     """Put back the support files an uncommitted stage replaced, from its records (a record
-    whose rename did not happen puts back the same file); True when all went back."""
+    whose rename did not happen puts back the same file), and remove the files and then the
+    directories it added; True when all went back."""
     old, added = stage / _OLD, stage / _ADDED
     ok = True
-    for name in sorted(set(_listdir(old)) | set(_listdir(added))):
+    for name in sorted(set(_walk(old)) | set(_walk(added))):
+        if name.split("/")[-1] == _DIR_MARK:
+            continue
         try:
             if os.path.lexists(old / name):
                 os.replace(old / name, out / name)
@@ -374,32 +404,68 @@ def _undo(out: Path, stage: Path) -> bool:
                 _unlink_quiet(out / name)
         except OSError:
             ok = False
+    dirs = [n[: -len(_DIR_MARK) - 1] for n in _walk(added) if n.split("/")[-1] == _DIR_MARK]
+    for d in sorted(dirs, key=lambda n: -n.count("/")):  # deepest first
+        try:
+            os.rmdir(out / d)
+        except FileNotFoundError:
+            pass
+        except OSError:
+            ok = False
     return ok
 
 
-def _listdir(d: Path) -> list[str]:
+def _walk(d: Path) -> list[str]:
+    """Every file under d, as a relative POSIX path (records may sit in subdirectories)."""
+    found = []
     try:
-        return [n for n in os.listdir(d) if _bare(n)]
+        for root, _dirs, names in os.walk(d):
+            rel = Path(root).relative_to(d)
+            found += [(rel / n).as_posix() for n in names if _bare(n)]
     except OSError:
         return []
+    return found
 
 
-def _keep_old(path: Path, stage: Path) -> None:
-    """Record what renaming over `path` replaces: a hard link to it (a copy where the
-    file system has no hard links), or a note that the name is new."""
+def _record(stage: Path, kind: str, name: str) -> Path:
+    """The record path stage/kind/name, its directories made."""
+    p = stage / kind / name
+    p.parent.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def _keep_dirs(out: Path, name: str, stage: Path) -> None:
+    """Create the directories out/name needs, each recorded in .added/ (before it is made,
+    so an undo after a crash finds it)."""
+    missing = []
+    p = (out / name).parent
+    while p != out and not os.path.lexists(p):
+        missing.append(p)
+        p = p.parent
+    for d in reversed(missing):
+        rel = d.relative_to(out).as_posix()
+        with _open_new(_record(stage, _ADDED, f"{rel}/{_DIR_MARK}")):
+            pass
+        os.mkdir(d)
+
+
+def _keep_old(out: Path, name: str, stage: Path) -> None:
+    """Record what renaming over out/name replaces: a hard link to it (a copy where the
+    file system has no hard links), or a note that the name is new (its directories made)."""
+    path = out / name
+    _keep_dirs(out, name, stage)
     if not os.path.lexists(path):
-        (stage / _ADDED).mkdir(exist_ok=True)
-        with _open_new(stage / _ADDED / path.name):
+        with _open_new(_record(stage, _ADDED, name)):
             pass
         return
-    (stage / _OLD).mkdir(exist_ok=True)
+    keep = _record(stage, _OLD, name)
     try:
-        os.link(path, stage / _OLD / path.name, follow_symlinks=False)
+        os.link(path, keep, follow_symlinks=False)
     except OSError as e:
         if e.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV, errno.EMLINK):
             raise
-        shutil.copy2(path, stage / _OLD / path.name, follow_symlinks=False)
-    _fsync_dir(stage / _OLD)
+        shutil.copy2(path, keep, follow_symlinks=False)
+    _fsync_dir(keep.parent)
 
 
 def _same_file_contents(a: Path, b: Path) -> bool:

@@ -179,7 +179,7 @@ def test_trace_entry_behind_macro(tmp_path, example_model_path, gcc):
 
 
 def test_exported_directory_compiles_alone(tmp_path, example_model_path, gcc):
-    from hypersnn_codegen.codegen.render import export
+    from hypersnn_codegen.codegen.formats import export
 
     out = tmp_path / "out"
     files = export(example_model_path, out)

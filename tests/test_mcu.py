@@ -433,7 +433,7 @@ def test_example_firmware_rebuilds_when_model_is_switched_or_changed(tmp_path):
     import os
     import shutil as sh
 
-    from hypersnn_codegen.codegen.render import export
+    from hypersnn_codegen.codegen.formats import export
 
     if shutil.which("make") is None:
         pytest.fail("make is required (bash scripts/setup-env.sh installs it)")

@@ -337,12 +337,3 @@ def write_files(files: dict[str, str], out_dir: str | os.PathLike) -> list[Path]
 
     models = [f for f in files if f != RUNTIME_HEADER]
     return write_set(files, out_dir, commit=models[-1] if models else RUNTIME_HEADER)
-
-
-def export(model_path: str | os.PathLike, out_dir: str | os.PathLike, name: str | None = None) -> list[Path]:
-    name = check_name(name) if name is not None else default_name(model_path)
-    from hypersnn_codegen.model.checkpoint import load  # late import: checkpoint pulls in torch (a bad name fails before)
-
-    model = load(model_path)
-    files = render(model, name, source=Path(model_path).name)
-    return write_files(files, out_dir)
