@@ -23,5 +23,10 @@ def template_dir() -> Path:
     return _find("templates") / "c"
 
 
+def formats_template_dir() -> Path:
+    """templates/formats/<format>/: the files an export format writes around the header."""
+    return _find("templates") / "formats"
+
+
 def runtime_dir() -> Path:
     return _find("runtime")
