@@ -4,17 +4,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# tool -> Debian packages: host compilers, and the Cortex-M and AVR cross compilers and
-# the emulator the MCU tests use (tests/test_mcu.py)
+# tool -> Debian packages: host compilers, the Cortex-M and AVR cross compilers and the
+# emulators the MCU tests use (tests/test_mcu.py), cmake (tests/test_format_cmake.py) and the
+# offline Arduino build (tests/test_format_arduino.py: arduino-builder with the AVR core)
 declare -A packages=(
   [gcc]="gcc libc6-dev" [g++]="g++" [clang]="clang"
   [arm-none-eabi-gcc]="gcc-arm-none-eabi libnewlib-arm-none-eabi" [qemu-system-arm]="qemu-system-arm"
-  [avr-gcc]="gcc-avr avr-libc" [simavr]="simavr" [make]="make"
+  [avr-gcc]="gcc-avr avr-libc" [simavr]="simavr" [make]="make" [cmake]="cmake"
+  [arduino-builder]="arduino-builder arduino-core-avr"
 )
 need=()
-for tool in gcc g++ clang make arm-none-eabi-gcc qemu-system-arm avr-gcc simavr; do
+for tool in gcc g++ clang make cmake arm-none-eabi-gcc qemu-system-arm avr-gcc simavr arduino-builder; do
   command -v "$tool" >/dev/null 2>&1 || need+=(${packages[$tool]})
 done
+# arduino-builder without the AVR core (installed separately) cannot build for the Uno
+[ -d /usr/share/arduino/hardware/arduino/avr ] || need+=(arduino-core-avr)
 if [ ${#need[@]} -gt 0 ]; then
   sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
   echo "installing ${need[*]} (apt)"
