@@ -13,9 +13,11 @@ regular file nor a directory (/dev/null, /dev/stdout, a FIFO) is written into in
 renaming over it would replace the device node. A symbolic link to a file is followed
 (the file it names is replaced, the link stays); a dangling one is refused.
 
-A set of files (`write_set`, the exported NAME.h with its runtime header; robustness's
-results): a sequence of renames cannot replace two files atomically, so the set has one
-*commit file*, renamed last, and *support files*, renamed before it:
+A set of files (`write_set`, the exported NAME.h with its runtime header, an export format's
+tree in subdirectories; robustness's results): a sequence of renames cannot replace two
+files atomically, so the set has one *commit file*, renamed last, and *support files*,
+renamed before it (a directory a rename needs is created then, and recorded in `.added/` as
+`DIR/.hypersnn-dir`, so an undo removes it again):
 
 1. every file is written and fsynced into a staging directory `.hypersnn-stage-XXXXXXXX`
    *inside* the target directory (same file system, so the renames are atomic);
