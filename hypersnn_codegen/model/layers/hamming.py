@@ -140,6 +140,41 @@ class HammingClassifier(Layer):
                     labels=c_rows(self.packed_labels[:self.xor_labels], fmt=c_hex32),
                     scratch=[("uint32_t", "query", self.words)])  # the packed query hypervector
 
+    # NIR (codegen/formats/nir.py builds the nodes from this plain data)
+    def nir_form(self, T: int) -> dict:
+        """This layer in a NIR graph. Over the kept positions, the Hamming distance to label
+        h_c is d_c = |s| + |h_c| - 2 h_c.s, so argmin d_c = argmax (2 h_c.s - |h_c|): an
+        Affine(2H, -|h|) (zero weight at the pruned positions), then argmax, lowest index
+        on a tie (as argmin d_c). Its score is |s| - d_c, an integer. The query is the
+        spike train flattened, position t * width + j, but a NIR consumer gets one spike
+        vector s_t per step: for T > 1 step t's slice of 2H reads s_t through a Delay of
+        T - 1 - t steps, so at the last step the Output (the sum of the T branches) is the
+        whole score; the Output is read at that step, not summed."""
+        width = self.dimension // T
+        kept = self.labels * self.mask  # 0 at a pruned position: it adds the same to every class
+        weight = 2 * kept.astype(np.int64)
+        bias = -kept.sum(axis=1, dtype=np.int64)
+        meta = dict(kind="HDC Hamming classifier", read="at the last step (t = T - 1)", positions=self.positions,
+                    labels=self.labels, rule="score_c = 2 h_c.s - |h_c| over the kept positions "
+                    "(= |s| - Hamming distance d_c); action = argmax score, ties to the lowest index")
+        form = dict(exact_up_to=None, largest=2 * self.dimension, metadata=meta)
+        if T == 1:
+            return dict(nodes=[("hdc", "Affine", dict(weight=weight, bias=bias))], edges=[],
+                        inputs=["hdc"], outputs=["hdc"], **form)
+        nodes, edges, inputs, outputs = [], [], [], []
+        for t in range(T):
+            w = weight[:, t * width:(t + 1) * width]
+            step = ("hdc_t%d" % t, "Affine", dict(weight=w, bias=bias if t == 0 else np.zeros_like(bias)))
+            if t < T - 1:  # s_t is T - 1 - t steps old at the last step
+                nodes.append(("hdc_t%d_delay" % t, "Delay", dict(delay=np.full(width, T - 1 - t))))
+                edges.append(("hdc_t%d_delay" % t, step[0]))
+                inputs.append("hdc_t%d_delay" % t)
+            else:
+                inputs.append(step[0])
+            nodes.append(step)
+            outputs.append(step[0])
+        return dict(nodes=nodes, edges=edges, inputs=inputs, outputs=outputs, **form)
+
     # checkpoint: hdc {"labels", "mask"}
     @classmethod
     def check_checkpoint(cls, f, ck: dict, index: int) -> None:

@@ -101,6 +101,16 @@ class InputQuantizer(PerInput, Layer):
                     clamp_high=self.qmax < 2 ** (8 * ctype_bytes(self.ctype) - 1) - 1,
                     scale=c_list([c_float(s) for s in self.scale], per_line=8))
 
+    # NIR (codegen/formats/nir.py builds the graph; NIR has no quantizer node)
+    def nir_form(self, T: int) -> dict:
+        """NIR has no quantizer: it stays outside the graph, whose Input takes x_q (the same
+        vector at each of the T steps). No nodes; the rule and its constants as metadata."""
+        return dict(nodes=[], edges=[], inputs=[], outputs=[], exact_up_to=None, largest=self.qmax,
+                    metadata=dict(kind="input quantizer", scale=self.scale, qmax=self.qmax, bits=self.bits,
+                                  rule="outside the graph: t = float32(x) * scale (one float32 "
+                                       "multiplication); x_q = qmax if t >= qmax, -qmax if t <= -qmax, "
+                                       "0 if t is NaN, else floor(t); the Input takes x_q at every step"))
+
     # checkpoint: input_range and input_scale (checked for every configuration)
     @classmethod
     def check_checkpoint(cls, f, ck: dict, index: int) -> None:

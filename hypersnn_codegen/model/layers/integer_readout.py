@@ -129,6 +129,18 @@ class IntegerReadout(WeightMatrix, Layer):
                     # a local of its function: kept in registers, as the spike layers' blocks)
                     scratch=[(slot.active_type, "active", self.T * self.n_in)])
 
+    # NIR (codegen/formats/nir.py builds the nodes from this plain data)
+    def nir_form(self, T: int) -> dict:
+        """This layer in a NIR graph: Affine(W, b), giving W s_t + b at each step; summed over
+        the T steps that is our A = sum_t W s_t + T b, whose argmax (lowest index on a tie)
+        is the action."""
+        return dict(nodes=[("readout", "Affine", dict(weight=self.weight, bias=self.bias))],
+                    edges=[], inputs=["readout"], outputs=["readout"], exact_up_to=None,
+                    largest=self.current_bound(),
+                    metadata=dict(kind="integer readout", read="sum over the T steps",
+                                  rule="the Output summed over the T steps is A = sum_t W s_t + T b; "
+                                       "action = argmax A, ties to the lowest index"))
+
     # checkpoint: int_params.readout {"weight", "bias"}
     @classmethod
     def check_checkpoint(cls, f, ck: dict, index: int) -> None:

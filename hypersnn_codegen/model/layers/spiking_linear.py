@@ -228,6 +228,32 @@ class SpikingLinear(WeightMatrix, Layer):
             # working memory beyond its output: the list of active input columns
             scratch=[(slot.active_type, "active", self.T * self.n_in)] if spike_input else [])
 
+    # NIR (codegen/formats/nir.py builds the nodes from this plain data; model/ knows no nir)
+    def nir_form(self, T: int) -> dict:
+        """This layer in a NIR graph: Affine(W, b) then IF(r = 1, v_threshold = theta - 1/2,
+        v_reset = 0). Our neuron spikes when its integer membrane u >= theta; for an integer
+        u that is NIR's strict u > theta - 1/2. Per NIR step the Affine gives W x + b: the
+        embedding layer's constant current; for spike input, the step's share W s_t + b of
+        our averaged A = sum_t W s_t + T b (against T theta: the same ratio as theta per step).
+        `largest` bounds every partial sum a simulator forms (the dtype must hold it exactly).
+        `exact_up_to`: the largest T at which NIR's IF (reset to v_reset, step by step) gives
+        our spikes: for a constant drive I, reset to 0 and subtraction agree for T <= 2 (the
+        2nd step spikes iff I >= theta after a spike, iff 2I >= theta otherwise, either way),
+        not at T = 3 (theta = 3, I = 2: 2 spikes by subtraction, 1 by reset to 0); a layer
+        fed spikes integrates their average over all T steps, which a step does not have."""
+        n = self.n_out
+        return dict(nodes=[("affine", "Affine", dict(weight=self.weight, bias=self.bias)),
+                           ("if", "IF", dict(r=np.ones(n), v_threshold=self.threshold - 0.5,
+                                             v_reset=np.zeros(n)))],
+                    edges=[("affine", "if")], inputs=["affine"], outputs=["if"],
+                    largest=self.membrane_bound(), exact_up_to=2 if self.input_kind == "integer" else 1,
+                    metadata=dict(kind="spiking linear", input=self.input_kind, threshold=self.threshold,
+                                  rule="u starts at 0; " + (
+                                      "u += W x_q + b each step; spike when u >= theta, then u -= theta"
+                                      if self.input_kind == "integer" else
+                                      "averaging IF: A = sum_t W s_t + T b over all T input steps; u += A "
+                                      "each step; spike when u >= T theta, then u -= T theta")))
+
     # checkpoint: int_params.hidden[index] {"weight", "bias", "threshold"}
     @classmethod
     def check_checkpoint(cls, f, ck: dict, index: int) -> None:
