@@ -14,8 +14,8 @@ the Uno's 32,256 bytes the bootloader leaves), "Global variables use M bytes" th
 (of 2,048); the stack the model works on (NAME_SCRATCH_BYTES and the locals) comes on top of
 it at run time. A model that does not fit is recorded with the builder's own error.
 
-Writes benchmarks/results/arduino.json (each record with its provenance: commit, versions,
-command) and benchmarks/results/arduino.md. tests/test_format_arduino.py builds with the same
+Writes benchmarks/results/arduino.json (with its provenance: commit, versions, the export
+commands; each row has its build's command line) and benchmarks/results/arduino.md. tests/test_format_arduino.py builds with the same
 `build` function.
 """
 
@@ -78,12 +78,14 @@ def missing_tools() -> str | None:
 
 
 def builder_command(sketch: Path, libraries: list[Path], build_path: Path, fqbn: str = UNO,
-                    warnings: str = "all", cache: Path | None = None) -> list[str]:
+                    warnings: str = "all", cache: Path | None = None, pedantic: bool = False) -> list[str]:
     """arduino-builder's command line for `sketch` (its .ino) against the `libraries` folders.
     -DDECIMAL_DIG=17: ArduinoCore-avr 1.8.7 uses DECIMAL_DIG, which gcc-avr 5.4's float.h
     defines for C only, not for C++ (ArduinoCore-avr issue 633; ../shared/notes/ecosystem.md).
     `cache`: a folder where the builder keeps the compiled Arduino core (core.a, named by the
-    hash of the build's options) for the next build, which then compiles the sketch alone."""
+    hash of the build's options) for the next build, which then compiles the sketch alone.
+    `pedantic`: -Wpedantic on the C++ too (the Arduino IDE's "All" warnings are -Wall -Wextra),
+    as the generated code's rule asks; sizes do not change."""
     cmd = ["arduino-builder", "-compile", "-hardware", str(HARDWARE), "-hardware", str(BUILDER_SHARE),
            "-tools", str(BUILDER_SHARE)]
     if cache is not None:
@@ -92,17 +94,18 @@ def builder_command(sketch: Path, libraries: list[Path], build_path: Path, fqbn:
         cmd += ["-libraries", str(lib)]
     return cmd + ["-fqbn", fqbn, "-build-path", str(build_path), "-warnings", warnings,
                   "-prefs", "tools.ctags.path=/usr/bin", "-prefs", "runtime.ide.version=10819",
-                  "-prefs", "compiler.cpp.extra_flags=-DDECIMAL_DIG=17", str(sketch)]
+                  "-prefs", "compiler.cpp.extra_flags=-DDECIMAL_DIG=17" + (" -Wpedantic" if pedantic else ""),
+                  str(sketch)]
 
 
 def build(sketch: Path, libraries: list[Path], build_path: Path, fqbn: str = UNO, cache: Path | None = None,
-          timeout: float = 300) -> Build:
+          pedantic: bool = False, timeout: float = 300) -> Build:
     """Compile `sketch` with arduino-builder (offline) and read the sizes it reports."""
     build_path.mkdir(parents=True, exist_ok=True)
     if cache is not None:
         cache.mkdir(parents=True, exist_ok=True)
     cmd = builder_command(sketch.resolve(), [lib.resolve() for lib in libraries], build_path.resolve(), fqbn,
-                          cache=cache.resolve() if cache is not None else None)
+                          cache=cache.resolve() if cache is not None else None, pedantic=pedantic)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     seconds = time.perf_counter() - t0
@@ -147,6 +150,57 @@ def library_name(model: str) -> str:
     return re.sub(r"[^a-z0-9_]", "_", f"{p.parent.name}_{p.stem}".lower())
 
 
+def _plain(error: str | None) -> str | None:
+    """The builder's error without this machine's paths (the record names the command)."""
+    if error is None:
+        return None
+    error = re.sub(r"\S*/avr/bin/ld:", "avr-ld:", error)
+    return error.replace(str(ROOT) + "/", "")
+
+
+# The sketch without a model: the same loop printing 0, to tell the model's bytes from the
+# Arduino core's (Serial, millis, the startup code).
+BASELINE = """void setup()
+{
+    Serial.begin(115200);
+}
+
+void loop()
+{
+    static unsigned long last_ms = 0;
+    if (millis() - last_ms < 20UL) {
+        return;
+    }
+    last_ms += 20UL;
+    Serial.println(0);
+}
+"""
+
+
+def baseline() -> dict:
+    sketch = OUT / "Baseline" / "Baseline.ino"
+    sketch.parent.mkdir(parents=True, exist_ok=True)
+    sketch.write_text(BASELINE)
+    b = build(sketch, [], OUT / "build" / "Baseline", cache=OUT / "core-cache")
+    if not b.ok:
+        sys.exit(f"the baseline sketch does not build:\n{b.output[-3000:]}")
+    print(f"[{b.seconds:6.1f} s] the sketch without a model: flash {b.flash}, RAM {b.ram}", flush=True)
+    return {"sketch": BASELINE, "flash_bytes": b.flash, "ram_bytes": b.ram, "build_command": _plain_command(b)}
+
+
+def _plain_command(b: Build) -> str:
+    return " ".join(b.command).replace(str(ROOT) + "/", "")
+
+
+def builder_versions() -> dict:
+    """The Debian packages of the Arduino build (provenance.versions covers avr-gcc)."""
+    out = {}
+    for pkg in ("arduino-builder", "arduino-core-avr"):
+        r = subprocess.run(["dpkg-query", "-W", "-f=${Version}", pkg], capture_output=True, text=True)
+        out[pkg] = r.stdout.strip() if r.returncode == 0 else None
+    return out
+
+
 def measure(model: str) -> dict:
     name = library_name(model)
     libs = OUT / "libraries"
@@ -157,39 +211,46 @@ def measure(model: str) -> dict:
     run_cli(export)
     b = build(example_of(lib), [libs], OUT / "build" / name, cache=OUT / "core-cache")
     fits = "fits" if b.ok else "does not fit" if b.overflow or b.flash else "does not build"
-    print(f"[{b.seconds:6.1f} s] {model}: flash {b.flash} of {b.flash_max}, RAM {b.ram} of {b.ram_max}: {fits}"
-          + (f" ({b.error})" if b.error else ""), flush=True)
+    sizes = f"flash {b.flash} of {b.flash_max}, RAM {b.ram} of {b.ram_max}" if b.flash is not None \
+        else f"flash over by {b.overflow} bytes" if b.overflow else "no size"
+    print(f"[{b.seconds:6.1f} s] {model}: {sizes}: {fits}" + (f" ({_plain(b.error)})" if b.error else ""), flush=True)
     import torch
 
     config = torch.load(ROOT / model, weights_only=True)["config"]
     return {"model": model, "config": config, "library": lib.name, "flash_bytes": b.flash,
             "flash_max": b.flash_max, "ram_bytes": b.ram, "ram_max": b.ram_max, "flash_overflow_bytes": b.overflow, "fits": b.ok,
-            "result": fits, "error": b.error, "build_s": b.seconds,
-            "provenance": provenance([show(export), " ".join(b.command).replace(str(ROOT) + "/", "")],
-                                     SCRIPT, ("avr-gcc",))}
+            "result": fits, "error": _plain(b.error), "build_s": b.seconds, "export_command": show(export),
+            "build_command": _plain_command(b)}
 
 
-def markdown(records: list[dict]) -> str:
-    first = records[0]["provenance"]
+def markdown(stored: dict) -> str:
+    records, base, prov, builder = stored["records"], stored["baseline"], stored["provenance"], stored["builder"]
     lines = [
         "# Arduino Uno: every shipped model's example sketch, built offline",
         "",
-        f"By `{SCRIPT}` (`nice -n 10 .venv/bin/python {SCRIPT}`), commit `{first['commit']}`,",
-        f"{first['versions'].get('avr-gcc')}, Debian 12's arduino-builder and arduino-core-avr. Each row:",
-        "`hypersnn-codegen export MODEL --format arduino` and `arduino-builder -compile -fqbn arduino:avr:uno`",
-        f"on its `examples/{EXAMPLE}/{EXAMPLE}.ino` (the full commands are in arduino.json). Flash is the",
-        "builder's \"Sketch uses\" (the Uno has 32,256 bytes beside the bootloader), RAM its \"Global",
-        "variables use\" (of 2,048): static RAM only, the stack the model works on comes on top at run time.",
-        "The sketch alone (Serial, millis) takes part of both: the smallest rows show how much.",
+        f"By `{SCRIPT}` (`nice -n 10 .venv/bin/python {SCRIPT}`), commit `{prov['commit']}`,",
+        f"{prov['versions'].get('avr-gcc')}, Debian's arduino-builder {builder['arduino-builder']} and "
+        f"arduino-core-avr {builder['arduino-core-avr']}.",
+        "Each row: `hypersnn-codegen export MODEL --format arduino` and `arduino-builder -compile -fqbn",
+        f"arduino:avr:uno` on its `examples/{EXAMPLE}/{EXAMPLE}.ino` (the full commands are in arduino.json).",
+        "Flash is the builder's \"Sketch uses\" (of the Uno's 32,256 bytes beside the bootloader), RAM its",
+        "\"Global variables use\" (of 2,048): static RAM only; the model works on the stack, which comes on",
+        "top at run time (its stack per action on AVR: docs/mcu.md, target avr). \"model\" is the flash",
+        f"beyond the same sketch without a model ({base['flash_bytes']:,} bytes of flash, {base['ram_bytes']:,} of RAM:",
+        "Serial, millis and the startup code). A model that does not fit has the linker's own error.",
         "",
-        "| model | configuration | flash bytes | RAM bytes | result |",
-        "|---|---|---:|---:|---|",
+        "| model | configuration | flash bytes | model | RAM bytes | result |",
+        "|---|---|---:|---:|---:|---|",
     ]
     for r in records:
         flash = f"{r['flash_bytes']:,}" if r["flash_bytes"] is not None else "-"
+        own = f"{r['flash_bytes'] - base['flash_bytes']:,}" if r["flash_bytes"] is not None else "-"
         ram = f"{r['ram_bytes']:,}" if r["ram_bytes"] is not None else "-"
-        result = r["result"] + (f": {r['error']}" if r["error"] else "")
-        lines.append(f"| `{r['model']}` | {r['config']} | {flash} | {ram} | {result} |")
+        # the linker's one line that says by how much (the whole error is in arduino.json)
+        why = f"avr-ld: region `text' overflowed by {r['flash_overflow_bytes']:,} bytes" \
+            if r["flash_overflow_bytes"] else r["error"]
+        result = r["result"] + (f": {why}" if why else "")
+        lines.append(f"| `{r['model']}` | {r['config']} | {flash} | {own} | {ram} | {result} |")
     fit = sum(r["fits"] for r in records)
     lines += ["", f"{fit} of {len(records)} fit the Uno."]
     return "\n".join(lines) + "\n"
@@ -205,10 +266,14 @@ def main() -> int:
         if problem:
             sys.exit(problem)
         models = a.models.split(",") if a.models else benchmark_models()
+        base = baseline()
         records = [measure(m) for m in models]
-        RESULT.write_text(json.dumps({"records": records}, indent=2) + "\n")
-    records = json.loads(RESULT.read_text())["records"]
-    DOC.write_text(markdown(records))
+        # the record's commands: every export (the builds' command lines are in each row)
+        record = {"baseline": base, "records": records, "builder": builder_versions(),
+                  "provenance": provenance([r["export_command"] for r in records], SCRIPT, ("avr-gcc",))}
+        RESULT.write_text(json.dumps(record, indent=2) + "\n")
+    stored = json.loads(RESULT.read_text())
+    DOC.write_text(markdown(stored))
     print(f"wrote {RESULT.relative_to(ROOT)} and {DOC.relative_to(ROOT)}")
     return 0
 

@@ -57,7 +57,8 @@ def core_cache(tmp_path_factory):
 
 
 def build(sketch: Path, libraries: Path, build_path: Path, cache: Path) -> bench_arduino.Build:
-    return bench_arduino.build(sketch, [libraries], build_path, cache=cache)
+    """The builder with -Wall -Wextra -Wpedantic on our files (assert_builds: none may warn)."""
+    return bench_arduino.build(sketch, [libraries], build_path, cache=cache, pedantic=True)
 
 
 def export_library(model_path: Path, name: str, libraries: Path, fmt: str = "arduino") -> Path:
@@ -137,6 +138,7 @@ def test_every_shipped_task_makes_a_library():
         ino = files["examples/SerialAction/SerialAction.ino"]
         assert "policy_act(obs)" in ino and "STUB" in ino, m
         assert ("obs[0]  " in ino) or ("The order: obs[" in ino), m  # each input named, or their order
+        assert max(len(line) for line in ino.splitlines()) <= 100, m
 
 
 def test_a_name_that_would_clash_with_the_runtime_header_is_refused():
