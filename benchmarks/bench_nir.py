@@ -3,8 +3,8 @@ shipped spiking model (issue 20's acceptance):
 
     nice -n 10 .venv/bin/python benchmarks/bench_nir.py [--episodes 20] [--random 100000] [--models GLOB]
 
-For each model: the graph `export --format nir` writes (formats.nir.graph, the same bytes),
-read back by nir.read, on verify's kinds of input (the states the reference policy visits
+For each model: the graph `hypersnn-codegen export MODEL --format nir` writes (into
+benchmarks/out/nir/, not committed), read back by nir.read, on verify's kinds of input (the states the reference policy visits
 in --episodes closed-loop episodes from seed 0, or a classifier's test set; every edge
 value; --random random inputs), compared with the reference in actions, Output scores and
 spike counts per layer, under
@@ -37,7 +37,9 @@ SCRIPT = "benchmarks/bench_nir.py"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 sys.path.insert(0, str(ROOT / "tests"))
 import nir_sim  # noqa: E402
-from provenance import provenance  # noqa: E402
+from provenance import provenance, run_cli, show  # noqa: E402
+
+OUT = ROOT / "benchmarks" / "out" / "nir"  # the exported graphs (not committed)
 
 MODELS = sorted(str(p.relative_to(ROOT)) for p in ROOT.glob("examples/*/snn*.pt"))
 
@@ -58,15 +60,25 @@ def differences(model, obs: np.ndarray, run) -> dict:
     return out
 
 
+def export_args(path: str) -> list[str]:
+    name = path.removeprefix("examples/").removesuffix(".pt").replace("/", "_").replace("-", "_")
+    return ["export", path, "--format", "nir", "--out", str((OUT / name).relative_to(ROOT)), "--name", name]
+
+
 def measure(path: str, episodes: int, random: int) -> dict:
+    """The graph as the command wrote it (read back by nir.read) against the reference."""
     import nir
 
     from hypersnn_codegen.codegen.formats import nir as nir_format
     from hypersnn_codegen.model.checkpoint import load
 
     t0 = time.perf_counter()
+    args = export_args(path)
+    run_cli(args)
+    written = (ROOT / args[-3] / f"{args[-1]}.nir").read_bytes()
     model = load(ROOT / path)
-    buf = io.BytesIO(nir_format.nir_bytes(model))
+    assert written == nir_format.nir_bytes(model), "the command's file is the format's bytes"
+    buf = io.BytesIO(written)
     g = nir.read(buf)
     parts = nir_sim.verify_inputs(str(ROOT / path), episodes, random)
     obs = np.concatenate(list(parts.values()))
@@ -117,9 +129,10 @@ def main() -> None:
               flush=True)
         records.append(rec)
     command = "nice -n 10 .venv/bin/python " + " ".join(shlex.quote(x) for x in [SCRIPT, *sys.argv[1:]])
-    prov = provenance(command, SCRIPT)
+    # the record's commands: the exports whose files were simulated (the script ran them)
+    prov = provenance([show(export_args(r["model"])) for r in records], f"{SCRIPT} ({command})")
     prov["versions"].update({p: metadata.version(p) for p in ("nir", "snntorch", "nirtorch", "h5py")})
-    RESULT.write_text(json.dumps({"provenance": prov, "models": records}, indent=2) + "\n")
+    RESULT.write_text(json.dumps({"provenance": prov, "script": command, "models": records}, indent=2) + "\n")
     text = table(records)
     TABLE.write_text(f"<!-- written by {command} -->\n\n{text}")
     print(text)
