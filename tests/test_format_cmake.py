@@ -74,7 +74,9 @@ def test_tree_is_an_interface_library_holding_the_header_bytes():
                           "example/board_host.c", "example/README.md", "example/" + TOOLCHAIN}
     for path, text in files.items():
         assert "/tmp/" not in text and str(ROOT) not in text, path  # no absolute path of the machine
-        if path.endswith((".c", ".h")):
+    longest, _ = package(model, "p" * 48, "snn8-hdc.pt", "cmake")  # --name's longest
+    for path, text in longest.items():
+        if path.startswith("example/") and path.endswith((".c", ".h")):  # the format's own C
             long = [n for n, line in enumerate(text.splitlines(), 1) if len(line) > 100]
             assert not long, (path, long)
 
@@ -149,7 +151,7 @@ def test_fetchcontent_from_a_folder_and_from_the_zip_links_two_models_into_one_p
 project(two_policies LANGUAGES C)
 include(FetchContent)
 FetchContent_Declare(policy_a SOURCE_DIR "{a}")
-FetchContent_Declare(policy_b URL "file://{b_zip}")
+FetchContent_Declare(policy_b URL "file://{b_zip}" DOWNLOAD_EXTRACT_TIMESTAMP TRUE)
 FetchContent_MakeAvailable(policy_a policy_b)
 add_subdirectory("{a}" again_a)
 add_executable(app main.c)
@@ -157,7 +159,7 @@ set_target_properties(app PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTE
 target_compile_options(app PRIVATE -Wall -Wextra -Wpedantic)
 target_link_libraries(app PRIVATE hypersnn::a hypersnn::b)
 """)
-    cmake_build(app, tmp_path / "build")
+    cmake_build(app, tmp_path / "build", "-Werror=dev")  # as README.md gives it: no CMake warning either
     model_a, model_b = load(EXAMPLES / "cartpole/snn8.pt"), load(EXAMPLES / "cartpole/snn32-hdc.pt")
     rng = np.random.default_rng(5)
     obs = np.concatenate([edge_observations(model_a, rng, combos=2000), random_observations(model_a, rng, 2000)])
