@@ -171,6 +171,31 @@ target_link_libraries(app PRIVATE hypersnn::a hypersnn::b)
     assert len(set(got[:, 0].tolist())) == 2  # both actions occur: the inputs reach the policy
 
 
+def test_a_cxx_only_project_links_the_library_and_probes_no_c_compiler(tmp_path):
+    """LANGUAGES NONE: the header is compiled by the consumer's compiler (here C++), and the
+    library's directory enables no language of its own."""
+    tool("g++")
+    out = exported("cartpole/snn8-hdc.pt", tmp_path / "policy", "policy")
+    app = tmp_path / "app"
+    app.mkdir()
+    (app / "main.cpp").write_text(
+        '#include <cstdio>\n#include "policy.h"\n'
+        "int main() { const float obs[POLICY_N_INPUTS] = {0.5f, -0.25f, 0.125f, 1.0f};\n"
+        '    std::printf("%d\\n", policy_act(obs)); }\n')
+    (app / "CMakeLists.txt").write_text(f"""cmake_minimum_required(VERSION 3.13)
+project(cxx_only LANGUAGES CXX)
+add_subdirectory("{out}" policy)
+add_executable(app main.cpp)
+target_compile_options(app PRIVATE -Wall -Wextra -Wpedantic)
+target_link_libraries(app PRIVATE hypersnn::policy)
+""")
+    cmake_build(app, tmp_path / "build")
+    assert "CMAKE_C_COMPILER" not in (tmp_path / "build" / "CMakeCache.txt").read_text()
+    r = run([tmp_path / "build" / "app"], "the C++ program", timeout=30)
+    obs = np.array([[0.5, -0.25, 0.125, 1.0]], dtype=np.float32)
+    assert r.stdout == f"{load(EXAMPLES / 'cartpole/snn8-hdc.pt').act_batch(obs)[0]}\n"
+
+
 def test_another_model_under_a_defined_name_stops_the_configuration(tmp_path):
     first = exported("cartpole/snn8.pt", tmp_path / "one", "policy")
     second = exported("cartpole/snn32.pt", tmp_path / "two", "policy")
