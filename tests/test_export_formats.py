@@ -127,14 +127,16 @@ def test_a_tree_whose_file_is_in_the_way_is_one_line_and_nothing_changes(tmp_pat
 
 
 @pytest.mark.parametrize("fmt", [f for f in FORMATS if f != "nir"])
-def test_zip_holds_the_tree_in_a_folder_named_after_the_model(tmp_path, exports, fmt):
+def test_zip_holds_the_tree_in_one_folder(tmp_path, exports, fmt):
+    """In the folder NAME/, or the library's name for the Arduino and PlatformIO libraries."""
     z = tmp_path / "snn8_hdc.zip"
     r = run_cli("export", SPIKING, "--format", fmt, "--zip", "--out", z)
     assert r.returncode == 0, r.stderr
+    top = "HyperSNN_snn8_hdc" if fmt in ("arduino", "platformio") else "snn8_hdc"
     with zipfile.ZipFile(z) as f:
         assert f.testzip() is None
-        got = {n.removeprefix("snn8_hdc/"): f.read(n) for n in f.namelist()}
-        assert all(n.startswith("snn8_hdc/") for n in f.namelist())
+        got = {n.removeprefix(f"{top}/"): f.read(n) for n in f.namelist()}
+        assert all(n.startswith(f"{top}/") for n in f.namelist())
     assert got == exports[fmt]
     first = z.read_bytes()
     assert run_cli("export", SPIKING, "--format", fmt, "--zip", "--out", z).returncode == 0

@@ -191,10 +191,10 @@ def test_the_zip_installs_as_the_ide_expects(tmp_path, core_cache):
     assert r.returncode == 0, r.stderr
     with zipfile.ZipFile(out) as z:
         names = z.namelist()
-        assert {n.split("/")[0] for n in names} == {"cartpole"}
-        assert "cartpole/library.properties" in names and "cartpole/src/HyperSNN_cartpole.h" in names
+        assert {n.split("/")[0] for n in names} == {"HyperSNN_cartpole"}  # the folder named as the library
+        assert "HyperSNN_cartpole/library.properties" in names and "HyperSNN_cartpole/src/HyperSNN_cartpole.h" in names
         z.extractall(tmp_path / "libraries")
-    lib = tmp_path / "libraries" / "cartpole"
+    lib = tmp_path / "libraries" / "HyperSNN_cartpole"
     assert_builds(build(bench_arduino.example_of(lib), tmp_path / "libraries", tmp_path / "b", core_cache), lib)
 
 

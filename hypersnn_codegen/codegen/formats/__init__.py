@@ -9,6 +9,7 @@ or another tool needs. One module per format, registered in FORMATS, each with:
   the one whose new version says "this export is complete" (the build system's manifest);
 - `files(ex) -> {relative POSIX path: str | bytes}`: the whole tree, deterministic (same
   model in, same bytes out: no time, no absolute path, sorted where order is free);
+- optionally `folder(ex) -> str`: the folder a `--zip` puts the tree in (default: the name);
 - `check(model)`: raises HypersnnError (one line) when the format cannot hold the model
   (NIR for a non-spiking model), before anything is rendered.
 
@@ -59,8 +60,8 @@ def module(fmt: str) -> ModuleType:
     return importlib.import_module(f"{__name__}.{fmt}")
 
 
-def package(model: Model, name: str, source: str, fmt: str = DEFAULT) -> tuple[dict[str, str | bytes], str]:
-    """(files, commit file) of `model` exported as `fmt`: {relative path: contents}."""
+def package(model: Model, name: str, source: str, fmt: str = DEFAULT) -> tuple[dict[str, str | bytes], str, str]:
+    """(files, commit file, ZIP folder) of `model` exported as `fmt`; files: {relative path: contents}."""
     from hypersnn_codegen import __version__
     from hypersnn_codegen.codegen.render import check_name, render
 
@@ -71,7 +72,8 @@ def package(model: Model, name: str, source: str, fmt: str = DEFAULT) -> tuple[d
     files = fm.files(ex)
     for f, text in ex.header.items():  # every format holds the header bytes unchanged
         assert any(path.split("/")[-1] == f and body == text for path, body in files.items()), (fmt, f)
-    return files, fm.commit(ex)
+    folder = fm.folder(ex) if hasattr(fm, "folder") else name
+    return files, fm.commit(ex), folder
 
 
 # A ZIP's entries carry a date: a fixed one (ZIP's earliest), so the same model gives the same bytes.
@@ -98,7 +100,7 @@ def zip_bytes(files: dict[str, str | bytes], top: str) -> bytes:
 def export(model_path, out: str, name: str | None = None, fmt: str = DEFAULT, as_zip: bool = False) -> list:
     """`hypersnn-codegen export`: write the checkpoint as `fmt` into the directory `out`
     (all or nothing: fileio.write_set), or with as_zip into the ZIP file `out` (its entries
-    in the folder NAME/). Returns the paths written."""
+    in the format's folder: NAME/, or the library's name). Returns the paths written."""
     from pathlib import Path
 
     from hypersnn_codegen.codegen.render import check_name, default_name
@@ -111,7 +113,7 @@ def export(model_path, out: str, name: str | None = None, fmt: str = DEFAULT, as
     from hypersnn_codegen.model.checkpoint import load  # late: checkpoint pulls in torch
 
     model = load(model_path)
-    files, commit = package(model, name, Path(model_path).name, fmt)
+    files, commit, folder = package(model, name, Path(model_path).name, fmt)
     if as_zip:
-        return [write_file(out, zip_bytes(files, name), what="--out")]
+        return [write_file(out, zip_bytes(files, folder), what="--out")]
     return write_set(files, out, commit=commit)

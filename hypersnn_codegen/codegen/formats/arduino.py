@@ -107,3 +107,9 @@ def files(ex) -> dict[str, str]:
 
 def commit(ex) -> str:
     return MANIFEST
+
+
+def folder(ex) -> str:
+    """--zip's top folder: the library's name, the folder the IDE's "Add .ZIP Library"
+    creates in libraries/ (the specification wants the folder named as the library)."""
+    return library_name(ex.name)

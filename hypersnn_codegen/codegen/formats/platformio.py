@@ -81,3 +81,7 @@ def files(ex) -> dict[str, str]:
 
 def commit(ex) -> str:
     return MANIFEST
+
+
+def folder(ex) -> str:
+    return arduino.folder(ex)  # the same library, the same folder
