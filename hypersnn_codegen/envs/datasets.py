@@ -62,6 +62,7 @@ from typing import NoReturn
 import numpy as np
 
 from hypersnn_codegen import limits
+from hypersnn_codegen.envs.interface import Interface
 from hypersnn_codegen.errors import HypersnnError
 
 SOURCES = ("digits", "uci-har", "isolet", "fashion-mnist")
@@ -74,6 +75,16 @@ ISOLET_FEATURES = 617
 ISOLET_CLASSES = 26
 FASHION_CLASSES = ("T-shirt/top", "Trouser", "Pullover", "Dress", "Coat",
                    "Sandal", "Shirt", "Sneaker", "Bag", "Ankle boot")
+
+# The bundled data set's inputs for the exported examples' comments (envs/interface.py):
+# scikit-learn's load_digits, 8x8 images row by row, grey levels 0..16.
+INTERFACES = {
+    "digits": Interface(
+        inputs=None, order="obs[8 * row + column] = grey level 0..16 of that pixel of the 8x8 image "
+                           "(scikit-learn's digits: rows top to bottom, columns left to right)",
+        actions=tuple(f"the digit {k}" for k in range(10)),
+        period_ms=1000, period_why="a classifier has no control period; one result a second is easy to read"),
+}
 
 _IDX_IMAGES = 0x00000803  # unsigned byte, 3 dimensions
 _IDX_LABELS = 0x00000801  # unsigned byte, 1 dimension

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hypersnn_codegen.envs.datasets import load
+from hypersnn_codegen.envs.datasets import INTERFACES, load
+from hypersnn_codegen.envs.interface import Interface, generic
 from hypersnn_codegen.envs.rollout import registered_spec
 from hypersnn_codegen.envs.tasks import DEFAULT_MAX_STEPS, TASKS
 from hypersnn_codegen.errors import HypersnnError
@@ -69,3 +70,14 @@ def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray, n_classes: int) -> 
     m = np.zeros((n_classes, n_classes), dtype=np.int64)
     np.add.at(m, (np.asarray(y_true, dtype=np.int64), np.asarray(y_pred, dtype=np.int64)), 1)
     return m
+
+
+def interface(task: str, n_inputs: int, n_actions: int) -> Interface:
+    """A checkpoint's task in a firmware engineer's terms (envs/interface.py): the preset's
+    or the bundled data set's description where it fits the model's shape, else the count
+    of the inputs."""
+    if is_classifier(task):
+        known = INTERFACES.get(task[len(CLASSIFIER_PREFIX):])
+    else:
+        known = TASKS[task].interface if task in TASKS else None
+    return known if known is not None and known.fits(n_inputs, n_actions) else generic(task, n_inputs)

@@ -31,6 +31,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from hypersnn_codegen.envs.gym_env import check_spaces
+from hypersnn_codegen.envs.interface import Interface
 from hypersnn_codegen.envs.rollout import registered_spec
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.limits import MAX_STEPS, check_network
@@ -78,6 +79,9 @@ class Task:
     # Sensor noise (noise.py): per-input scale and the default levels of each noise kind.
     noise_scale: tuple[float, ...] | None = None  # None: 1 for every input
     noise_levels: dict = field(default_factory=dict)
+    # Its inputs, actions and time step in a firmware engineer's terms (from the environment's
+    # docstring): the exported examples' comments and control period (envs/interface.py).
+    interface: Interface | None = None
 
 
 def _k(first: int, last: int, unit: float) -> tuple[float, ...]:
@@ -99,6 +103,11 @@ TASKS: dict[str, Task] = {
         # the paper's levels (section 3.3): k * 0.01
         noise_levels={"gaussian": _k(0, 9, 0.01), "uniform": _k(3, 11, 0.01), "poisson": _k(0, 9, 0.01),
                       "jitter": _k(0, 8, 0.01)},
+        interface=Interface(
+            inputs=("cart position, m", "cart velocity, m/s", "pole angle, rad (0 = upright)",
+                    "pole angular velocity, rad/s"),
+            order="", actions=("push the cart to the left", "push the cart to the right"),
+            period_ms=20, period_why="CartPole-v1 advances 0.02 s per step (its tau), the rate it was trained at"),
     ),
     # cos/sin of both joint angles lie in [-1, 1]; the joint speeds are bounded by 4 pi
     # and 9 pi (the authors use 9 pi for every input, which leaves the cos/sin inputs
@@ -117,6 +126,12 @@ TASKS: dict[str, Task] = {
         # two speeds, k = 1..9
         noise_scale=(0.1, 0.1, 0.1, 0.1, 0.4, 0.9),
         noise_levels=dict.fromkeys(("gaussian", "uniform", "poisson", "jitter"), _k(1, 9, 1.0)),
+        interface=Interface(
+            inputs=("cos(theta1), theta1 = first joint angle (0 = link pointing down)", "sin(theta1)",
+                    "cos(theta2), theta2 = second joint angle relative to the first link", "sin(theta2)",
+                    "angular velocity of theta1, rad/s", "angular velocity of theta2, rad/s"),
+            order="", actions=("torque -1 N m on the actuated joint", "torque 0", "torque +1 N m"),
+            period_ms=200, period_why="Acrobot-v1 integrates 0.2 s per step (its dt), the rate it was trained at"),
     ),
     # position in [-1.2, 0.6], velocity in [-0.07, 0.07]
     "MountainCar-v0": Task(
@@ -135,6 +150,11 @@ TASKS: dict[str, Task] = {
         # k * 0.01, k = 0..9, as for CartPole: the paper quotes MountainCar levels so
         # ("the MLP baseline ... hitting -200.0 by +0.05GN")
         noise_levels=dict.fromkeys(("gaussian", "uniform", "poisson", "jitter"), _k(0, 9, 0.01)),
+        interface=Interface(
+            inputs=("car position along the x axis, m (-1.2..0.6)", "car velocity, -0.07..0.07 per step"),
+            order="", actions=("accelerate to the left", "do not accelerate", "accelerate to the right"),
+            period_ms=100, period_why="MountainCar-v0 has no time unit (its velocity is per step): "
+                                      "set the period your car's steps take"),
     ),
     # the authors' m = 2 for every input (positions, speeds, angle, leg contacts)
     "LunarLander-v3": Task(
@@ -149,6 +169,14 @@ TASKS: dict[str, Task] = {
         check_every=10_000,
         # k * 0.01, k = 0..9, as for CartPole and MountainCar (the paper does not list them)
         noise_levels=dict.fromkeys(("gaussian", "uniform", "poisson", "jitter"), _k(0, 9, 0.01)),
+        interface=Interface(
+            inputs=("lander x position", "lander y position", "x velocity", "y velocity", "angle, rad",
+                    "angular velocity", "left leg touches the ground (1) or not (0)",
+                    "right leg touches the ground (1) or not (0)"),
+            order="", actions=("do nothing", "fire the left orientation engine", "fire the main engine",
+                               "fire the right orientation engine"),
+            period_ms=20, period_why="LunarLander-v3 simulates 50 steps per second (its FPS), the rate it was "
+                                     "trained at"),
     ),
 }
 

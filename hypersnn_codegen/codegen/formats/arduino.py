@@ -19,7 +19,7 @@ import textwrap
 
 import jinja2
 
-from hypersnn_codegen.codegen.formats.sensors import describe
+from hypersnn_codegen.envs.problem import interface
 from hypersnn_codegen.codegen.render import comment_text, macro_prefix
 from hypersnn_codegen.codegen.resources import formats_template_dir
 from hypersnn_codegen.configs import CONFIGS
@@ -83,7 +83,7 @@ def context(ex) -> dict:
     return {"name": ex.name, "NAME": macro_prefix(ex.name), "library": library_name(ex.name),
             "header": ex.header_file, "source": comment_text(ex.source), "version": ex.version,
             "what": what, "label": comment_text(label), "n_inputs": model.n_inputs,
-            "n_actions": model.n_actions, "io": describe(task, model.n_inputs, model.n_actions),
+            "n_actions": model.n_actions, "io": interface(task, model.n_inputs, model.n_actions),
             "url": URL, "category": CATEGORY, "example": EXAMPLE, "comment": comment_text}
 
 
