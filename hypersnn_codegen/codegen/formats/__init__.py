@@ -60,20 +60,27 @@ def module(fmt: str) -> ModuleType:
     return importlib.import_module(f"{__name__}.{fmt}")
 
 
-def package(model: Model, name: str, source: str, fmt: str = DEFAULT) -> tuple[dict[str, str | bytes], str, str]:
-    """(files, commit file, ZIP folder) of `model` exported as `fmt`; files: {relative path: contents}."""
+def _prepared(model: Model, name: str, source: str, fmt: str) -> tuple[ModuleType, Export]:
     from hypersnn_codegen import __version__
     from hypersnn_codegen.codegen.render import check_name, render
 
     fm = module(fmt)
     check_name(name)
     fm.check(model)
-    ex = Export(model=model, name=name, source=source, header=render(model, name, source), version=__version__)
+    return fm, Export(model=model, name=name, source=source, header=render(model, name, source), version=__version__)
+
+
+def _tree(fm: ModuleType, ex: Export, fmt: str) -> dict[str, str | bytes]:
     files = fm.files(ex)
     for f, text in ex.header.items():  # every format holds the header bytes unchanged
         assert any(path.split("/")[-1] == f and body == text for path, body in files.items()), (fmt, f)
-    folder = fm.folder(ex) if hasattr(fm, "folder") else name
-    return files, fm.commit(ex), folder
+    return files
+
+
+def package(model: Model, name: str, source: str, fmt: str = DEFAULT) -> tuple[dict[str, str | bytes], str]:
+    """(files, commit file) of `model` exported as `fmt`; files: {relative path: contents}."""
+    fm, ex = _prepared(model, name, source, fmt)
+    return _tree(fm, ex, fmt), fm.commit(ex)
 
 
 # A ZIP's entries carry a date: a fixed one (ZIP's earliest), so the same model gives the same bytes.
@@ -113,7 +120,9 @@ def export(model_path, out: str, name: str | None = None, fmt: str = DEFAULT, as
     from hypersnn_codegen.model.checkpoint import load  # late: checkpoint pulls in torch
 
     model = load(model_path)
-    files, commit, folder = package(model, name, Path(model_path).name, fmt)
+    fm, ex = _prepared(model, name, Path(model_path).name, fmt)
+    files = _tree(fm, ex, fmt)
     if as_zip:
+        folder = fm.folder(ex) if hasattr(fm, "folder") else name
         return [write_file(out, zip_bytes(files, folder), what="--out")]
-    return write_set(files, out, commit=commit)
+    return write_set(files, out, commit=fm.commit(ex))
