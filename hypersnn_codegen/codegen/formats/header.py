@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-HELP = "NAME.h and hypersnn_runtime.h (the directory alone compiles)"
-
 
 def commit(ex) -> str:
     return ex.header_file  # renamed after the runtime header it includes
@@ -14,5 +12,4 @@ def check(model) -> None:
 
 
 def files(ex) -> dict[str, str]:
-    runtime = [f for f in ex.header if f != ex.header_file]
-    return {f: ex.header[f] for f in runtime + [ex.header_file]}
+    return dict(ex.header)  # NAME.h, then hypersnn_runtime.h: the paths export returns, in that order
