@@ -39,7 +39,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
+import re
 import subprocess
 import sys
 import time
@@ -280,6 +280,7 @@ def figures(r: dict) -> dict:
             "instructions": worst if worst is not None else single,
             "instructions_kind": "max" if worst is not None else "single call",
             "flash_bytes": r["flash_bytes"], "library_flash_bytes": r["library_flash_bytes"],
+            "measured_inputs": r.get("measured_inputs"),  # by kind, where mcu measures over several
             "stack_bytes": r["stack_bytes"], "mismatches": r["mismatches"], "inputs": sum(r["inputs"].values())}
 
 
@@ -342,8 +343,9 @@ def curves(rows: list[dict], key: str = "instructions") -> dict[tuple, dict]:
 
 def growth_sentences(rows: list[dict], targets, families, baseline: str = "mlp-int8") -> list[str]:
     """One sentence per target and family, from the fitted slopes of its instruction curves
-    (for a spiking family, beside the slope of `baseline` at the same depth)."""
+    (for another family, beside the slope of `baseline` at the same depth)."""
     c = curves(rows)
+    everywhere = tuple(sorted({r["width"] for r in rows}))
     out = []
     for target in targets:
         for family in families:
@@ -356,6 +358,9 @@ def growth_sentences(rows: list[dict], targets, families, baseline: str = "mlp-i
                 lo, hi = min(s for _, s in slopes), max(s for _, s in slopes)
                 span = f"{lo:.2f}" if hi - lo < 0.005 else f"{lo:.2f} to {hi:.2f}"
                 over = f" over T = {', '.join(str(t) for t, _ in slopes)}" if CONFIGS[family].spiking else ""
+                spans = {tuple(v["widths"]) for k, v in c.items() if k[:3] == (target, family, depth)}
+                if spans != {everywhere}:  # a width that did not build (too large for the flash)
+                    over += ", widths " + " and ".join(f"{w[0]}-{w[-1]}" for w in sorted(spans))
                 base = c.get((target, baseline, depth, 1))
                 versus = f", {baseline}'s {base['slope']:.2f}" if (
                     family != baseline and base is not None and base["slope"] is not None) else ""
@@ -440,6 +445,14 @@ def table(rows: list[dict], target: str, widths) -> list[str]:
     return lines
 
 
+def short_error(text: str) -> str:
+    """An mcu error line without the program's prefix and the build's temporary paths."""
+    text = text.removeprefix("hypersnn-codegen: error: ")
+    if "/bin/ld: " in text:  # the linker's message, after the compiler's path
+        text = text.split(" failed: ")[0] + " failed: " + text.split("/bin/ld: ")[-1]
+    return re.sub(r"\S*/tmp/\S+ ", "", text).strip()
+
+
 def markdown(record: dict) -> str:
     rows, targets, widths = record["rows"], record["targets"], record["widths"]
     rates = {}
@@ -460,7 +473,8 @@ def markdown(record: dict) -> str:
     out += record["growth"]
     failed = [r for r in rows if "error" in r]
     if failed:
-        out += ["", "Not built: " + "; ".join(f"{r['name']} on {r['target']} ({r['error']})" for r in failed) + "."]
+        out += ["", "Not built: " + "; ".join(f"{r['name']} on {r['target']} ({short_error(r['error'])})"
+                                          for r in failed) + "."]
     return "\n".join(out) + "\n"
 
 

@@ -110,3 +110,9 @@ def test_slopes_of_known_curves():
     slope = math.log((100 + 8 * 256) / (100 + 8 * 16)) / math.log(16)
     assert said[2].startswith(f"On cortex-m4f, mlp-int8's instructions per action grow about linearly with one "
                               f"hidden layer (log-log slope {slope:.2f}); about quadratically with 2")
+    # a width that did not build (too large for the flash) is named, not fitted
+    short = _rows("mlp-fp32", 2, 1, w[:4], [x**2 for x in w[:4]]) + [
+        {"target": "cortex-m4f", "family": "mlp-fp32", "depth": 2, "T": 1, "width": 256, "error": "no room"}]
+    assert bench_scaling.growth_sentences(rows + short, ["cortex-m4f"], ["mlp-fp32"]) == [
+        "On cortex-m4f, mlp-fp32's instructions per action grow about quadratically with 2 hidden layers "
+        "(log-log slope 2.00, widths 16-128, mlp-int8's 2.00)."]
