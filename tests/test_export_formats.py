@@ -14,12 +14,26 @@ import pytest
 from conftest import ROOT, run_cli
 
 from hypersnn_codegen import fileio
+from hypersnn_codegen.commands.cli import main
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.codegen.formats import FORMATS
 
 SPIKING = ROOT / "examples" / "cartpole" / "snn8-hdc.pt"
 FLOAT = ROOT / "examples" / "cartpole" / "mlp-fp32.pt"
 HEADERS = ("snn8_hdc.h", "hypersnn_runtime.h")
+
+
+def cli(*args):
+    """The command in this process (a subprocess would import torch again: seconds a run),
+    as subprocess.run's result: returncode, stdout, stderr."""
+    import contextlib
+    import io
+    import types
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main([str(a) for a in args])
+    return types.SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def tree(d: Path) -> dict[str, bytes]:
@@ -39,7 +53,7 @@ def exports(tmp_path_factory):
     base = tmp_path_factory.mktemp("formats")
     found = {}
     for fmt in FORMATS:
-        r = run_cli("export", SPIKING, "--format", fmt, "--out", base / fmt)
+        r = cli("export", SPIKING, "--format", fmt, "--out", base / fmt)
         assert r.returncode == 0, (fmt, r.stderr)
         found[fmt] = tree(base / fmt)
     return found
@@ -65,7 +79,7 @@ def test_the_formats_are_listed_in_help():
 @pytest.mark.parametrize("bad", ["bogus", "", "HEADER", "../header", "nir;rm"])
 def test_a_wrong_format_is_one_line_and_writes_nothing(tmp_path, bad):
     out = tmp_path / "out"
-    r = run_cli("export", SPIKING, "--format", bad, "--out", out)
+    r = cli("export", SPIKING, "--format", bad, "--out", out)
     assert_one_line_error(r, "unknown format")
     assert "header, arduino, platformio, cmake, nir" in r.stderr
     assert not out.exists()
@@ -78,14 +92,14 @@ def test_a_wrong_format_fails_before_the_checkpoint_is_read(tmp_path):
 
 def test_nir_refuses_a_model_that_does_not_spike(tmp_path):
     out = tmp_path / "o"
-    r = run_cli("export", FLOAT, "--format", "nir", "--out", out)
+    r = cli("export", FLOAT, "--format", "nir", "--out", out)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not out.exists()
 
 
 @pytest.mark.parametrize("fmt", list(FORMATS))
 def test_same_model_same_bytes(tmp_path, exports, fmt):
-    r = run_cli("export", SPIKING, "--format", fmt, "--out", tmp_path / "again")
+    r = cli("export", SPIKING, "--format", fmt, "--out", tmp_path / "again")
     assert r.returncode == 0, r.stderr
     assert tree(tmp_path / "again") == exports[fmt]
 
@@ -96,7 +110,7 @@ def test_an_existing_out_is_written_into_and_the_users_files_stay(tmp_path, expo
     (out / "src").mkdir(parents=True)
     (out / "notes.txt").write_text("mine")
     (out / "src" / "mine.c").write_text("int x;")
-    r = run_cli("export", SPIKING, "--format", fmt, "--out", out)
+    r = cli("export", SPIKING, "--format", fmt, "--out", out)
     assert r.returncode == 0, r.stderr
     got = tree(out)
     assert got.pop("notes.txt") == b"mine" and got.pop("src/mine.c") == b"int x;"
@@ -108,7 +122,7 @@ def test_an_existing_out_is_written_into_and_the_users_files_stay(tmp_path, expo
 def test_an_out_that_is_a_file_is_one_line_and_stays(tmp_path, fmt):
     out = tmp_path / "lib"
     out.write_text("a file")
-    r = run_cli("export", SPIKING, "--format", fmt, "--out", out)
+    r = cli("export", SPIKING, "--format", fmt, "--out", out)
     assert_one_line_error(r, str(out))
     assert out.read_text() == "a file"
 
@@ -121,7 +135,7 @@ def test_a_tree_whose_file_is_in_the_way_is_one_line_and_nothing_changes(tmp_pat
     deepest = max(exports[fmt], key=lambda p: p.count("/"))
     (out / deepest).mkdir(parents=True)  # a directory named like one of its files
     before = sorted(p.relative_to(out).as_posix() for p in out.rglob("*"))
-    r = run_cli("export", SPIKING, "--format", fmt, "--out", out)
+    r = cli("export", SPIKING, "--format", fmt, "--out", out)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*")) == before
 
@@ -130,7 +144,7 @@ def test_a_tree_whose_file_is_in_the_way_is_one_line_and_nothing_changes(tmp_pat
 def test_zip_holds_the_tree_in_one_folder(tmp_path, exports, fmt):
     """In the folder NAME/, or the library's name for the Arduino and PlatformIO libraries."""
     z = tmp_path / "snn8_hdc.zip"
-    r = run_cli("export", SPIKING, "--format", fmt, "--zip", "--out", z)
+    r = cli("export", SPIKING, "--format", fmt, "--zip", "--out", z)
     assert r.returncode == 0, r.stderr
     top = "HyperSNN_snn8_hdc" if fmt in ("arduino", "platformio") else "snn8_hdc"
     with zipfile.ZipFile(z) as f:
@@ -139,12 +153,12 @@ def test_zip_holds_the_tree_in_one_folder(tmp_path, exports, fmt):
         assert all(n.startswith(f"{top}/") for n in f.namelist())
     assert got == exports[fmt]
     first = z.read_bytes()
-    assert run_cli("export", SPIKING, "--format", fmt, "--zip", "--out", z).returncode == 0
+    assert cli("export", SPIKING, "--format", fmt, "--zip", "--out", z).returncode == 0
     assert z.read_bytes() == first  # no dates: the same bytes
 
 
 def test_zip_wants_a_zip_file_name(tmp_path):
-    r = run_cli("export", SPIKING, "--format", "arduino", "--zip", "--out", tmp_path / "lib")
+    r = cli("export", SPIKING, "--format", "arduino", "--zip", "--out", tmp_path / "lib")
     assert_one_line_error(r, "--zip")
     assert not (tmp_path / "lib").exists()
 
