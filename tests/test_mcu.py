@@ -28,13 +28,18 @@ def test_shipped_models_bit_exact_on_target(target, tmp_path):
     out = tmp_path / "mcu.json"
     r = run_cli("mcu", *MODELS, "--target", target, "--random", "1000", "--json", out)
     assert r.returncode == 0, r.stderr + r.stdout
-    assert "| instructions (act) | (act_q) |" in r.stdout.splitlines()[0]
+    assert "| instructions (act) mean / max | (act_q) mean / max |" in r.stdout.splitlines()[0]
     results = json.loads(out.read_text())["results"]
     assert len(results) == len(MODELS)
     for res in results:
         assert res["mismatches"] == 0 and res["inputs"]["trace"] == 500 and res["inputs"]["random"] == 1000
         assert res["inputs"]["edge"] > 1000
         assert res["flash_bytes"] > 0 and res["stack_bytes"] > 0 and res["instructions_per_inference"] > 0
+        assert res["measured_inputs"] == {"trace": 32, "random": 16, "edge": 16}
+        for q in ("", "_q") if "instructions_per_inference_q" in res else ("",):
+            assert res[f"instructions_max{q}"] >= res[f"instructions_mean{q}"] > 0
+            assert res[f"instructions_max{q}"] >= res[f"instructions_per_inference{q}"]
+            assert res[f"instructions_max_input{q}"]["kind"] in res["measured_inputs"]
 
 
 @pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m3", "cortex-m4f"])
@@ -124,6 +129,69 @@ def test_instruction_count_of_nothing_is_zero():
     o = np.array([[0.01, -0.02, 0.03, 0.1]], dtype=np.float32)
     assert fw.instructions(o, "none") == {"instructions": 0, "stack_bytes": 0}
     assert fw.instructions(o, "act_q")["instructions"] < fw.instructions(o, "act")["instructions"]
+    assert fw.calls(np.repeat(o, 3, axis=0), "none") == {"actions": [0] * 3, "stack_bytes": [0] * 3,
+                                                         "counts": [0] * 3}
+
+
+def _single_stepped(fw, obs, entry):
+    """One call's instructions as `mcu` counted them before the per-block log: QEMU
+    single-stepping, one logged line per instruction, from the return of the first marker
+    to the branch into the second."""
+    import re
+
+    elf = fw._measure_build(obs[:1], entry, "single-stepped")
+    nm = fw._symbols(elf)
+    log = fw.dir / "exec.log"
+    fw._emulate(elf, ["-singlestep", "-d", "exec,nochain", "-D", str(log)], 600)
+    pcs = [int(p, 16) for p in re.findall(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/", log.read_text(),
+                                           flags=re.M)]
+    begin, end = nm["hsnn_marker_begin"], nm["hsnn_marker_end"]
+    k = pcs.index(begin)
+    while begin <= pcs[k] < begin + 8:
+        k += 1
+    return pcs.index(end, k) - k - 1
+
+
+@pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m4f"])
+def test_per_call_counts_equal_single_stepping_one_input_at_a_time(target):
+    """The counts of one firmware calling the entry on several inputs (summed from the
+    blocks QEMU logs) are those of single-stepping each input alone: the soft-float float
+    entry on the M0+, the integer entry, and an int8 MLP (library multiplications)."""
+    import hypersnn_codegen
+    from hypersnn_codegen.evaluation.verify import random_observations
+
+    for path, entries in ((MODELS[0], ("act", "act_q")), (ROOT / "examples/cartpole/mlp-int8.pt", ("act",))):
+        m = hypersnn_codegen.load(path)
+        fw = firmware(m, "m", target)
+        obs = random_observations(m, np.random.default_rng(2), 4)
+        for entry in entries:
+            calls = fw.calls(obs, entry)
+            assert calls["counts"] == [_single_stepped(fw, obs[k:k + 1], entry) for k in range(len(obs))]
+            assert calls["actions"] == [int(a) for a in m.act_batch(obs)]
+
+
+@pytest.mark.parametrize("target,entry,first", [("cortex-m4f", "act", 124), ("cortex-m0plus", "act_q", 65)])
+def test_cartpole_worst_case_over_the_measurement_inputs(target, entry, first):
+    """The pinned CartPole snn8-hdc figures (docs/mcu.md's targets: M4F act 124, M0+ act_q
+    65) are one call on the first closed-loop observation: instructions_per_inference (_q).
+    Over the 64 measurement inputs the max is at least the mean and that first call, and a
+    firmware measuring the input that gave the max alone counts it again."""
+    import hypersnn_codegen
+    from hypersnn_codegen.codegen.render import default_name
+    from hypersnn_codegen.evaluation.on_target import measurement_inputs, observation_from_bits, run_mcu
+
+    r = run_mcu(str(MODELS[0]), target, ["trace"], random_count=0)
+    q = "_q" if entry == "act_q" else ""
+    assert r[f"instructions_per_inference{q}"] == first
+    assert r["measured_inputs"] == {"trace": 32, "random": 16, "edge": 16}
+    most, mean = r[f"instructions_max{q}"], r[f"instructions_mean{q}"]
+    assert most >= mean and most >= first and mean > 0
+    worst = r[f"instructions_max_input{q}"]
+    obs = observation_from_bits(worst["observation_bits"])
+    m = hypersnn_codegen.load(MODELS[0])
+    named = measurement_inputs(m, env_id="CartPole-v1")[worst["kind"]][worst["index"]]
+    assert np.array_equal(obs[0].view(np.uint32), named.view(np.uint32))
+    assert firmware(m, default_name(MODELS[0]), target).instructions(obs, entry)["instructions"] == most
 
 
 @pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m3", "cortex-m4f", "avr"])
@@ -207,12 +275,32 @@ def test_shipped_models_bit_exact_on_avr(tmp_path):
     r = run_cli("mcu", MODELS[0], MODELS[1], "--target", "avr", "--random", "1000", "--json", out)
     assert r.returncode == 0, r.stderr + r.stdout
     head = r.stdout.splitlines()[0]  # AVR counts CPU cycles, and the table and the JSON keys say so
-    assert "| cycles (act) | (act_q) |" in head and "instructions" not in head
+    assert "| cycles (act) mean / max | (act_q) mean / max |" in head and "instructions" not in head
     for res in json.loads(out.read_text())["results"]:
         assert res["mismatches"] == 0 and res["inputs"]["trace"] == 500 and res["inputs"]["random"] == 1000
         assert res["inputs"]["edge"] > 1000
         assert res["unit"] == "cycles" and res["cycles_per_inference"] > res["cycles_per_inference_q"] > 0
+        assert res["cycles_max"] >= res["cycles_mean"] > 0 and res["cycles_max_q"] >= res["cycles_mean_q"] > 0
         assert not any(key.startswith("instructions") for key in res)
+
+
+def test_avr_cycles_of_a_call_do_not_depend_on_the_inputs_around_it():
+    """Timed inside the harness's loop, avr-gcc placed the call's setup differently for one
+    input and for several (CartPole snn8-hdc act_q: 670 cycles alone, 672 among six); the
+    timed call now has a function of its own."""
+    import hypersnn_codegen
+    from hypersnn_codegen.evaluation.verify import random_observations
+
+    if shutil.which("simavr") is None or shutil.which("avr-gcc") is None:
+        pytest.fail("avr-gcc and simavr are required (bash scripts/setup-env.sh installs them)")
+    m = hypersnn_codegen.load(MODELS[0])
+    fw = firmware(m, "pole", "avr")
+    obs = random_observations(m, np.random.default_rng(2), 6)
+    for entry in ("act", "act_q"):
+        calls = fw.calls(obs, entry)
+        assert [fw.instructions(obs[k:k + 1], entry)["cycles"] for k in (0, 5)] == [calls["counts"][0],
+                                                                                   calls["counts"][5]]
+        assert calls["actions"] == [int(a) for a in m.act_batch(obs)] and min(calls["stack_bytes"]) > 0
 
 
 @pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m4f"])

@@ -17,7 +17,10 @@ def add_parser(sub) -> None:
                         description="Build a test firmware around each MODEL's exported header for each target, "
                                     "run it emulated (QEMU; simavr for AVR), compare every action and trace value "
                                     "with the reference, and measure flash, static RAM, stack and instructions "
-                                    "per action (CPU cycles on AVR). Exit 1 on any mismatch.")
+                                    "per action (CPU cycles on AVR): the mean and the maximum over one call per "
+                                    "measurement input (32 closed-loop steps, 16 random, 16 edge rows; the JSON "
+                                    "also has one call on the first step, and the input that gave the maximum). "
+                                    "Exit 1 on any mismatch.")
     add_models(mc)
     mc.add_argument("--target", default="cortex-m0plus,cortex-m4f",
                     help="comma-separated: cortex-m0plus, cortex-m3, cortex-m4f, avr (ATmega2560 under simavr; "
@@ -53,10 +56,17 @@ def keep_directories(keep: str, runs: list[tuple[str, str]]) -> list[Path]:
     return out
 
 
+def mean_max(result: dict, entry: str) -> str:
+    """The table's "mean / max" of one entry ("-" for a model without the entry)."""
+    key = f"{result['unit']}_{{}}{'_q' if entry == 'act_q' else ''}"
+    mean = result.get(key.format("mean"))
+    return "-" if mean is None else f"{mean:.1f} / {result[key.format('max')]}"
+
+
 def run(a) -> int:
     # late: the firmware builds read checkpoints with torch and record episodes with
     # gymnasium (seconds), which --help does not need
-    from hypersnn_codegen.evaluation.on_target import INPUT_KINDS, parse_list, per_action, prepare_keep, run_mcu
+    from hypersnn_codegen.evaluation.on_target import INPUT_KINDS, parse_list, prepare_keep, run_mcu
     from hypersnn_codegen.targets.registry import TARGETS, check_tools
 
     targets = parse_list("--target", a.target, TARGETS)
@@ -79,12 +89,12 @@ def run(a) -> int:
     for (path, t), keep in zip(runs, keeps):
         r = run_mcu(path, t, inputs, opt=a.opt, random_count=a.random, seed=a.seed, progress=not a.quiet, keep=keep)
         if not results:  # the table's head once there is a row for it: a refusal prints only its error
-            print(f"| model | target | inputs | mismatches | flash B | RAM B | stack B | {unit} (act) | (act_q) |")
+            print(f"| model | target | inputs | mismatches | flash B | RAM B | stack B | {unit} (act) mean / max "
+                  "| (act_q) mean / max |")
             print("|---|---|---|---|---|---|---|---|---|")
         results.append(r)
-        q = per_action(r, "act_q")
         print(f"| {path} | {t} | {sum(r['inputs'].values())} | {r['mismatches']} | {r['flash_bytes']} | "
-              f"{r['ram_bytes']} | {r['stack_bytes']} | {per_action(r)} | {'-' if q is None else q} |", flush=True)
+              f"{r['ram_bytes']} | {r['stack_bytes']} | {mean_max(r, 'act')} | {mean_max(r, 'act_q')} |", flush=True)
         if keep is not None:
             print(f"kept in {keep}: the firmware sources, commands.txt and {len(r['kept']['builds'])} builds "
                   f"(ELF, map file, inputs): {', '.join(r['kept']['builds'])}", file=sys.stderr)

@@ -1,8 +1,9 @@
 """The `mcu` command's logic: one model checked and measured on one target.
 
 The check compares the firmware's trace and actions with the Python reference on closed-loop
-("trace"), random and edge inputs; the measurements are one call's instructions (or AVR
-cycles), its stack, and the flash and static RAM the model adds (targets.base.Firmware).
+("trace"), random and edge inputs; the measurements are the instructions (or AVR cycles) of
+one call per measurement input (MEASURE_INPUTS: their mean and maximum), the stack, and the
+flash and static RAM the model adds (targets.base.Firmware).
 """
 
 from __future__ import annotations
@@ -68,13 +69,76 @@ def observations(model, kind: str, episodes_steps: int = 500, random_count: int 
     raise HypersnnError(f"--inputs {kind!r}: expected trace, random or edge")
 
 
+# The inputs each entry's instructions (AVR: cycles) are measured on, one call each: the start
+# of the closed-loop trace (a classifier: of its test set), random observations and edge rows.
+# 64 calls in one emulator run keep a shipped spiking model at a few seconds per target on
+# Cortex-M (LunarLander snn8 T=4: about 1.5 million instructions per entry).
+MEASURE_INPUTS = {"trace": 32, "random": 16, "edge": 16}
+
+
+def _range_limits(model) -> np.ndarray:
+    """Each input's range limit m (what the quantizer maps to its largest step)."""
+    if "input_range" in model.info:
+        return np.asarray(model.info["input_range"], dtype=np.float32)
+    return (model.quantizer.qmax / model.quantizer.scale).astype(np.float32)
+
+
+def measurement_inputs(model, counts: dict[str, int] = MEASURE_INPUTS, seed: int = 0, env_id: str | None = None,
+                       samples: np.ndarray | None = None, edge: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The observations the entries are measured on, by kind: "trace" the first of the
+    closed-loop observations (observations(..., "trace")), "random" random observations
+    (seeded apart from the check's), "edge" every input at once at +-m, 0, NaN, +-inf and
+    +-10 m (m: its range limit), then the check's mixed edge rows (each input a different
+    edge value). edge: the check's edge observations, if already made."""
+    out = {}
+    if counts.get("trace"):
+        out["trace"] = observations(model, "trace", episodes_steps=counts["trace"], seed=seed, env_id=env_id,
+                                    samples=samples)
+    if counts.get("random"):
+        out["random"] = random_observations(model, np.random.default_rng([seed, 1]), counts["random"])
+    if counts.get("edge"):
+        m = _range_limits(model)
+        corners = np.stack([v * np.ones_like(m) if np.isscalar(v) else v
+                            for v in (m, -m, 0.0, np.nan, np.inf, -np.inf, 10 * m, -10 * m)]).astype(np.float32)
+        mixed = edge if edge is not None else edge_observations(model, np.random.default_rng(seed))
+        out["edge"] = np.concatenate([corners, mixed[len(mixed) - max(0, counts["edge"] - len(corners)):]])[
+            :counts["edge"]]
+    return out
+
+
+def summarize_calls(counts: list[int], kinds: list[tuple[str, int]], obs: np.ndarray) -> dict:
+    """mean and max of the calls' counts, and the input that gave the max (the first such):
+    its kind, its index among that kind's measurement inputs, and its float32 bit patterns
+    (JSON has no NaN or infinity, and the bits are exact)."""
+    k = int(np.argmax(counts))
+    kind, index = kinds[k]
+    bits = np.asarray(obs[k], dtype=np.float32).view(np.uint32)
+    return {"mean": round(float(np.mean(counts)), 2), "max": int(counts[k]),
+            "max_input": {"kind": kind, "index": index, "observation_bits": [f"0x{int(b):08x}" for b in bits]}}
+
+
+def observation_from_bits(bits: list[str]) -> np.ndarray:
+    """[1, inputs] float32: a max_input's observation_bits as the observation."""
+    return np.array([[int(b, 16) for b in bits]], dtype=np.uint32).view(np.float32)
+
+
 def run_mcu(path: str, target: str, inputs: list[str], opt: str = "-Os", random_count: int = 10_000,
-            seed: int = 0, progress: bool = False, keep: Path | None = None) -> dict:
+            seed: int = 0, progress: bool = False, keep: Path | None = None,
+            measure: dict[str, int] = MEASURE_INPUTS) -> dict:
     """Check and measure one model on one target. progress: a bar on stderr over the
     firmware builds and emulator runs; keep: the directory to keep the builds in
-    (Firmware's keep). Per action, `unit` says what is counted: "instructions" on
-    Cortex-M, "cycles" on AVR, under the keys <unit>_per_inference and, for an integer
-    model's act_q entry, <unit>_per_inference_q."""
+    (Firmware's keep); measure: how many measurement inputs of each kind
+    (measurement_inputs; at least one "trace").
+
+    Per action, `unit` says what is counted: "instructions" on Cortex-M, "cycles" on AVR.
+    For the float entry act: <unit>_per_inference is one call on the first closed-loop
+    observation (a classifier's: its first test sample), <unit>_mean and <unit>_max are
+    over every measurement input, <unit>_max_input says which gave the max; an integer
+    model's act_q entry has the same with the suffix _q. stack_bytes_act / stack_bytes_q
+    are the most any measured call of the entry used, stack_bytes the larger."""
+    if not measure.get("trace"):
+        raise HypersnnError("the measurement inputs need at least one trace observation (the first is "
+                            "<unit>_per_inference's)")
     check_tools(target)
     ck = read(path)
     model = build_model(ck)
@@ -86,45 +150,56 @@ def run_mcu(path: str, target: str, inputs: list[str], opt: str = "-Os", random_
               "firmware_sha256": fw.sources_digest()}
     obs = {kind: observations(model, kind, random_count=random_count, seed=seed, env_id=ck["task"], samples=samples)
            for kind in inputs}
+    timed = measurement_inputs(model, measure, seed=seed, env_id=ck["task"], samples=samples, edge=obs.get("edge"))
+    timed_obs = np.concatenate(list(timed.values()))
+    kinds = [(kind, k) for kind, o in timed.items() for k in range(len(o))]
     integer = model.integer_entry
     unit = fw.unit  # instructions on Cortex-M; AVR: CPU cycles, with a calibration build per call
-    entries = 2 if integer else 1
-    builds = sum(fw.batches(len(o)) for o in obs.values()) + 2 + entries * fw.builds_per_measure  # + 2 size builds
+    entries = ["act", "act_q"] if integer else ["act"]
+    builds = (sum(fw.batches(len(o)) for o in obs.values()) + 2  # + 2 size builds
+              + len(entries) * fw.builds_per_measure * fw.batches(len(timed_obs)))
     with tqdm(total=builds, desc=f"{Path(path).name} on {target}", unit="build", disable=not progress,
               leave=False, dynamic_ncols=True, file=sys.stderr) as bar:
         checks = {kind: fw.check(o, label=f"check-{kind}", on_batch=lambda: bar.update(1)) for kind, o in obs.items()}
         result["inputs"] = {k: v["inputs"] for k, v in checks.items()}
         result["mismatches"] = sum(v["mismatches"] for v in checks.values())
         result["mismatched_fields"] = sorted({f for v in checks.values() for f in v["fields"]})
-        probe = observations(model, "trace", episodes_steps=1, env_id=ck["task"], seed=seed, samples=samples)
         bar.set_postfix_str("flash and RAM")
-        result.update(fw.sizes(probe))
+        result.update(fw.sizes(timed["trace"][:1]))
         bar.update(2)
         bar.set_postfix_str(unit)
-        m = fw.instructions(probe, "act")
-        bar.update(fw.builds_per_measure)
-        result[f"{unit}_per_inference"] = m[unit]
         result["unit"] = unit
-        result["stack_bytes"] = result["stack_bytes_act"] = m["stack_bytes"]
-        if integer:
-            q = fw.instructions(probe, "act_q")
-            bar.update(fw.builds_per_measure)
-            result[f"{unit}_per_inference_q"] = q[unit]
-            result["stack_bytes_q"] = q["stack_bytes"]
-            result["stack_bytes"] = max(result["stack_bytes"], q["stack_bytes"])
+        result["measured_inputs"] = {kind: int(len(o)) for kind, o in timed.items()}
+        want = [int(a) for a in model.act_batch(timed_obs)]
+        for entry in entries:
+            calls = fw.calls(timed_obs, entry)
+            bar.update(fw.builds_per_measure * fw.batches(len(timed_obs)))
+            if calls["actions"] != want:
+                raise HypersnnError(f"{target}: the measured calls of {entry} returned other actions than the "
+                                    "reference (the check compares the same entries: a harness fault)")
+            suffix = "_q" if entry == "act_q" else ""
+            summary = summarize_calls(calls["counts"], kinds, timed_obs)
+            result[f"{unit}_per_inference{suffix}"] = calls["counts"][0]
+            result[f"{unit}_mean{suffix}"] = summary["mean"]
+            result[f"{unit}_max{suffix}"] = summary["max"]
+            result[f"{unit}_max_input{suffix}"] = summary["max_input"]
+            result["stack_bytes_act" if entry == "act" else "stack_bytes_q"] = max(calls["stack_bytes"])
+        result["stack_bytes"] = max(result["stack_bytes_act"], result.get("stack_bytes_q", 0))
     if keep is not None:
         result["kept"] = {"dir": str(keep), "builds": sorted(fw.kept)}
     result["wall_time_s"] = round(time.perf_counter() - t0, 2)
     return result
 
 
-def per_action(result: dict, entry: str = "act") -> int | None:
-    """One result's count per action of the entry ("act" or "act_q"), in result["unit"];
-    also from results written before the AVR count had its own key (it was under
+def per_action(result: dict, entry: str = "act", stat: str = "per_inference") -> float | None:
+    """One result's count per action of the entry ("act" or "act_q"), in result["unit"]:
+    stat "per_inference" (one call on the first closed-loop observation), "mean" or "max"
+    (over the measurement inputs; None in results written before they were measured). Also
+    from results written before the AVR count had its own key (it was under
     instructions_per_inference whatever the unit)."""
     suffix = "_q" if entry == "act_q" else ""
-    return result.get(f"{result.get('unit', 'instructions')}_per_inference{suffix}",
-                      result.get(f"instructions_per_inference{suffix}"))
+    return result.get(f"{result.get('unit', 'instructions')}_{stat}{suffix}",
+                      result.get(f"instructions_{stat}{suffix}"))
 
 
 KEEP_MARK = ".hypersnn-mcu-keep"  # marks a directory `mcu --keep` made, which a later run may replace

@@ -1,7 +1,7 @@
 """The AVR target: avr-gcc with avr-libc for the ATmega2560 (8-bit, int is 16 bits; 256 KB
 flash, 8 KB RAM), run under simavr. The harness writes on USART0, which simavr shows on
 stderr; a check sends one digest per trace field (HSNN_DIGEST), not every value, as the
-simulated UART is slow. One call is counted in CPU cycles by Timer1 (simavr has no
+simulated UART is slow. Each call is counted in CPU cycles by Timer1 (simavr has no
 instruction trace to count), less a calibration build's count for the timer's start and
 stop. Tables are read through pgm_read_*, which reaches only the first 64 KB of flash: the
 model's tables and the compiled-in inputs must end there."""
@@ -63,11 +63,12 @@ class Avr(Firmware):
         text = run_tool(cmd, "simavr", timeout).stderr  # simavr prints the UART on stderr
         return ANSI.sub("", text).replace("\n", "").replace(".", "")  # and each newline as '.'
 
-    def instructions(self, obs: np.ndarray, entry: str = "act") -> dict:
-        """One call of the entry (float `act`, integer `act_q`, or `none` to calibrate) on the
-        first observation: CPU cycles by Timer1, less the timer's own start and stop (the
-        `none` build's count), and the stack it used."""
-        elf = self._measure_build(obs, entry)
-        _, stack, cycles = self.run(elf)[0]
-        base = 0 if entry == "none" else self.instructions(obs, "none")["cycles"]
-        return {"cycles": cycles - base, "stack_bytes": stack}
+    def _calls(self, obs: np.ndarray, entry: str, label: str) -> list[tuple[int, int, int]]:
+        """Each observation's call of the entry: its action, its stack and its CPU cycles by
+        Timer1, less the timer's own start and stop (a `none` build's count for the same
+        observation)."""
+        rows = [tuple(r) for r in self.run(self._measure_build(obs, entry, label))]
+        if entry == "none":
+            return rows
+        base = self._calls(obs, "none", label.replace(entry, "none"))
+        return [(r, stack, cycles - b[2]) for (r, stack, cycles), b in zip(rows, base)]

@@ -6,7 +6,7 @@ The harness (template `mcu_harness.c.j2`) runs the model's trace, act and act_q 
 every input and prints one record per input (';'-terminated 64-bit hex values): the
 flattened trace, or where the target sends digests, one digest per trace field, then the
 actions. A family (cortex_m.CortexM, avr.Avr) says how to compile and link, how to run the
-emulator, how to count one call and which programs it needs; registry.TARGETS names the
+emulator, how to count each call and which programs it needs; registry.TARGETS names the
 targets and their specs.
 """
 
@@ -60,13 +60,13 @@ class Firmware:
     """One model exported into a build directory, built for one target in several modes.
 
     A family sets the class attributes below and implements _link, _emulate and
-    instructions; everything else is the same on every target."""
+    _calls; everything else is the same on every target."""
 
     tools: tuple[str, ...] = ()  # every program the family's builds, runs and measurements use
     needs: str = ""  # "the ... need(s) the Debian packages ...": what provides them
     binutils: str = ""  # the prefix of the family's nm and size
-    unit = "instructions"  # what instructions() counts per call
-    builds_per_measure = 1  # firmware builds (and runs) one instructions() call makes
+    unit = "instructions"  # what calls() and instructions() count per call
+    builds_per_measure = 1  # firmware builds (and runs) one calls() makes for one batch of inputs
     sends_digests = False  # the check sends one digest per trace field, not every value
     runtime: Path | None = None  # hand-written sources the firmware links (startup, linker scripts)
 
@@ -131,16 +131,41 @@ class Firmware:
         """Run elf under the emulator; the text the harness printed, on one line."""
         raise NotImplementedError
 
-    def instructions(self, obs: np.ndarray, entry: str = "act") -> dict:
-        """One call of the entry (float `act`, integer `act_q`, or `none` to calibrate) on
-        the first observation: {self.unit: count, "stack_bytes": the stack it used}."""
+    def _calls(self, obs: np.ndarray, entry: str, label: str) -> list[tuple[int, int, int]]:
+        """One call of the entry (float `act`, integer `act_q`, or `none` to calibrate) on each
+        observation, in one firmware kept as `label`: per call (action, stack bytes, count in
+        self.unit)."""
         raise NotImplementedError
 
-    def _measure_build(self, obs: np.ndarray, entry: str) -> Path:
-        """The firmware that makes one call of the entry between the harness's markers."""
+    def calls(self, obs: np.ndarray, entry: str = "act") -> dict:
+        """One call of the entry on every observation: {"counts": each call's count in
+        self.unit, "stack_bytes": each call's stack, "actions": what each returned}, in the
+        order of obs. The calls run in as few firmware builds as the target's input room
+        allows (one, for the inputs `mcu` measures)."""
+        batch = self._batch_size()
+        got: list[tuple[int, int, int]] = []
+        for start in range(0, len(obs), batch):
+            label = f"measure-{entry}" + (f"-{start // batch}" if len(obs) > batch else "")
+            chunk = obs[start:start + batch]
+            rows = self._calls(chunk, entry, label)
+            if len(rows) != len(chunk):
+                raise HypersnnError(f"{self.target}: expected {len(chunk)} measured calls, got {len(rows)}")
+            got += rows
+        return {"actions": [a for a, _, _ in got], "stack_bytes": [s for _, s, _ in got],
+                "counts": [c for _, _, c in got]}
+
+    def instructions(self, obs: np.ndarray, entry: str = "act") -> dict:
+        """One call of the entry on the first observation: {self.unit: its count,
+        "stack_bytes": the stack it used}."""
+        one = self.calls(obs[:1], entry)
+        return {self.unit: one["counts"][0], "stack_bytes": one["stack_bytes"][0]}
+
+    def _measure_build(self, obs: np.ndarray, entry: str, label: str | None = None) -> Path:
+        """The firmware that calls the entry once per observation, each call between the
+        harness's markers (AVR: timed)."""
         call = {"act": "hsnn_measure_act(o)", "act_q": "hsnn_measure_act_q(xq)", "none": "0"}[entry]
-        return self.build("MEASURE", obs[:1], call, defines=["HSNN_MEASURE_Q"] if entry == "act_q" else [],
-                          keep_as=f"measure-{entry}")
+        return self.build("MEASURE", obs, call, defines=["HSNN_MEASURE_Q"] if entry == "act_q" else [],
+                          keep_as=label or f"measure-{entry}")
 
     # ------------------------------------------------------------------ building and running
 
@@ -199,7 +224,11 @@ class Firmware:
 
     def run(self, elf: Path, extra: list[str] | None = None, timeout: float = 1200) -> list[list[int]]:
         """Run the firmware (extra: more emulator arguments); its records."""
-        text = self._emulate(elf, extra or [], timeout)
+        return self.records(self._emulate(elf, extra or [], timeout))
+
+    def records(self, text: str) -> list[list[int]]:
+        """The records in the harness's text (each ';'-terminated, of hex values), which must
+        end with END;."""
         if "FAULT" in text or not text.rstrip().endswith("END;"):
             raise HypersnnError(f"{self.target}: the firmware did not finish ({text.strip()[-80:]!r})")
         records = text.rstrip()[:-4].split(";")
