@@ -9,7 +9,9 @@ For each task and target it runs, exactly as printed in docs/mcu.md,
     hypersnn-codegen mcu examples/TASK/*.pt --target TARGET --json benchmarks/results/mcu/TASK-TARGET.json
 
 (a recorded 500-step episode, 10,000 random and all edge inputs, compared value for value
-with the reference; then flash, RAM, stack and one call's instructions, or AVR cycles).
+with the reference; then flash, RAM, stack and the instructions, or AVR cycles, of one call
+per measurement input: their mean and max, shown as "mean / max"; records made before that
+show their one call on the first closed-loop observation, marked "(one call)").
 The instruction counts are exact and do not depend on the machine's load, so --jobs
 commands run at once. --docs-only rebuilds the table and docs/mcu.md from the stored JSON.
 --per-model runs one command per model instead, each writing its own JSON under
@@ -146,9 +148,31 @@ def commands_of(task: str, target: str) -> list[list[str]]:
     return [part_args(task, target, m) for m in models_for(task, target) if part_path(task, target, m).exists()]
 
 
+def per_action_cell(r: dict, entry: str) -> str:
+    """One entry's figure in the table: "mean / max" over the measurement inputs, or, in a
+    record made before they were measured, its one call on the first closed-loop
+    observation, labelled so (not a made-up max)."""
+    unit = " cycles" if r["unit"] == "cycles" and entry == "act" else ""
+    mean, most = per_action(r, entry, "mean"), per_action(r, entry, "max")
+    if mean is not None:
+        return f"{mean:,.0f} / {most:,}{unit}"
+    one = per_action(r, entry)
+    return "-" if one is None else f"{one:,}{unit} (one call)"
+
+
+def ratio_cell(r: dict, base: dict | None) -> str:
+    """act against the task's mlp-fp32 export on the same target: max over max where both
+    records have it, else one call over one call (labelled)."""
+    if base is None:
+        return "-"
+    if per_action(r, "act", "max") is not None and per_action(base, "act", "max") is not None:
+        return f"{per_action(r, 'act', 'max') / per_action(base, 'act', 'max'):.3f}"
+    return f"{per_action(r) / per_action(base):.3f} (one call)"
+
+
 def rows_of(task: str, results_by_target: dict[str, list[dict]]) -> list[str]:
-    out = ["| model | target | inputs checked | mismatches | flash B (library) | RAM B | stack B | per action (act) "
-           "| (act_q) | act / mlp-fp32 |", "|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["| model | target | inputs checked | mismatches | flash B (library) | RAM B | stack B | act: mean / max "
+           "| act_q: mean / max | act max / mlp-fp32's |", "|---|---|---|---|---|---|---|---|---|---|"]
     by_model: dict[str, list[dict]] = {}
     for target, results in results_by_target.items():
         for r in results:
@@ -156,17 +180,11 @@ def rows_of(task: str, results_by_target: dict[str, list[dict]]) -> list[str]:
     for model in models_of(task):
         for r in by_model.get(model, []):
             base = next((b for b in results_by_target[r["target"]] if b["config"] == "mlp-fp32"), None)
-            # per_action: an AVR count is in cycles, under cycles_per_inference (records made
-            # before had it under instructions_per_inference)
-            act, act_q = per_action(r), per_action(r, "act_q")
-            ratio = f"{act / per_action(base):.3f}" if base else "-"
-            unit = " cycles" if r["unit"] == "cycles" else ""
             name = Path(model).stem
             bold = "**" if name in HEADLINE_STEMS.get(task, ()) else ""
             out.append(f"| {bold}{name}{bold} | {r['target']} | {sum(r['inputs'].values()):,} | {r['mismatches']} | "
                        f"{r['flash_bytes']:,} ({r['library_flash_bytes']:,}) | {r['ram_bytes']} | {r['stack_bytes']} | "
-                       f"{act:,}{unit} | {'-' if act_q is None else format(act_q, ',')} | "
-                       f"{ratio} |")
+                       f"{per_action_cell(r, 'act')} | {per_action_cell(r, 'act_q')} | {ratio_cell(r, base)} |")
     return out
 
 
@@ -175,6 +193,16 @@ def find(task: str, stem: str, target: str) -> dict:
         if Path(r["model"]).stem == stem:
             return r
     raise SystemExit(f"no result for {task} {stem} on {target}: run without --docs-only first")
+
+
+def worst(r: dict, entry: str = "act") -> tuple[str, int]:
+    """An acceptance row's figure: the one call on the first closed-loop observation and,
+    where the record has them, the mean and max over the measurement inputs; and the value
+    the limit is judged on (the max, else the one call)."""
+    one, mean, most = per_action(r, entry), per_action(r, entry, "mean"), per_action(r, entry, "max")
+    if most is None:
+        return f"{one:,} (one call)", one
+    return f"max {most:,}, mean {mean:,.0f} (first step {one:,})", most
 
 
 def acceptance() -> list[str]:
@@ -189,14 +217,18 @@ def acceptance() -> list[str]:
     def ok(cond: bool) -> str:
         return "yes" if cond else "**no**"
 
-    r4 = m4["instructions_per_inference"] / cpb["cortex-m4f"]["instructions_per_inference"]
-    r0 = m0["instructions_per_inference"] / cpb["cortex-m0plus"]["instructions_per_inference"]
-    return ["| target (CartPole snn8-hdc, -Os unless noted) | measured | limit | met |", "|---|---|---|---|",
-            f"| Cortex-M4F instructions per action, float entry | {m4['instructions_per_inference']} | 200 | "
-            f"{ok(m4['instructions_per_inference'] <= 200)} |",
-            f"| Cortex-M0+ instructions per action, integer entry | {m0['instructions_per_inference_q']} | 300 | "
-            f"{ok(m0['instructions_per_inference_q'] <= 300)} |",
-            f"| Cortex-M0+ float entry (soft-float scaling), reported | {m0['instructions_per_inference']} | - | - |",
+    def over(r: dict, base: dict) -> float:  # max over max, or one call over one call if either lacks the max
+        stat = "max" if per_action(r, "act", "max") and per_action(base, "act", "max") else "per_inference"
+        return per_action(r, "act", stat) / per_action(base, "act", stat)
+
+    (m4_text, m4_act), (m0q_text, m0_q), m0_text = worst(m4), worst(m0, "act_q"), worst(m0)[0]
+    ll_text, llb_text = worst(ll)[0], worst(llb)[0]
+    r4, r0, rll = over(m4, cpb["cortex-m4f"]), over(m0, cpb["cortex-m0plus"]), over(ll, llb)
+    return ["| target (CartPole snn8-hdc, -Os unless noted; judged on the max where measured) | measured | limit | met |",
+            "|---|---|---|---|",
+            f"| Cortex-M4F instructions per action, float entry | {m4_text} | 200 | {ok(m4_act <= 200)} |",
+            f"| Cortex-M0+ instructions per action, integer entry | {m0q_text} | 300 | {ok(m0_q <= 300)} |",
+            f"| Cortex-M0+ float entry (soft-float scaling), reported | {m0_text} | - | - |",
             f"| flash, model code + tables (M4F / M0+) | {own(m4)} / {own(m0)} B | 512 B | "
             f"{ok(max(own(m4), own(m0)) <= 512)} |",
             f"| flash with the compiler's library routines (M4F / M0+: soft-float multiplication) | "
@@ -208,9 +240,8 @@ def acceptance() -> list[str]:
             f"| instructions / mlp-fp32 export's, M0+ (soft float) | {r0:.3f} | 0.25 | {ok(r0 <= 0.25)} |",
             f"| instructions / mlp-fp32 export's, M4F | {r4:.3f} | 0.6 | {ok(r4 <= 0.6)} |",
             f"| LunarLander snn8 T=4 on M4F: instructions, against its mlp-fp32 export | "
-            f"{ll['instructions_per_inference']:,} vs {llb['instructions_per_inference']:,} "
-            f"({ll['instructions_per_inference'] / llb['instructions_per_inference']:.3f}), flash {ll['flash_bytes']:,} B "
-            f"vs {llb['flash_bytes']:,} B | lower | {ok(ll['instructions_per_inference'] < llb['instructions_per_inference'])} |"]
+            f"{ll_text} vs {llb_text} ({rll:.3f}), flash {ll['flash_bytes']:,} B "
+            f"vs {llb['flash_bytes']:,} B | lower | {ok(rll < 1)} |"]
 
 
 # What decides the firmware a record measured, for records made before they carried its
