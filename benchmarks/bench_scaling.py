@@ -381,6 +381,7 @@ def plot(rows: list[dict], target: str, path: Path) -> None:
     """Instructions per action against hidden width, log-log: one panel per depth, one line
     per family and T."""
     import matplotlib
+    import matplotlib.ticker
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -397,6 +398,9 @@ def plot(rows: list[dict], target: str, path: Path) -> None:
                     linestyle="-" if T == 1 else ("--" if T == 2 else ":"),
                     label=f"{label} (slope {v['slope']:.2f})" if v["slope"] is not None else label)
         ax.set_xscale("log", base=2)
+        ticks = sorted({w for v in c.values() for w in v["widths"]})
+        ax.set_xticks(ticks, [str(w) for w in ticks])
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
         ax.set_yscale("log")
         ax.set_xlabel("hidden width (neurons per layer)")
         ax.set_title(f"{'one hidden layer' if depth == 1 else f'{depth} hidden layers'}, 8 inputs, 4 actions")
