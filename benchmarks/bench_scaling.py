@@ -415,7 +415,8 @@ def plot(rows: list[dict], target: str, path: Path) -> None:
 
 
 def _n(v) -> str:
-    return "-" if v is None else f"{v:,}"
+    """A count for the table; a mean to the nearest instruction."""
+    return "-" if v is None else f"{v:,.0f}" if isinstance(v, float) else f"{v:,}"
 
 
 def table(rows: list[dict], target: str, widths) -> list[str]:
