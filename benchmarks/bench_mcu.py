@@ -224,8 +224,8 @@ def acceptance() -> list[str]:
     (m4_text, m4_act), (m0q_text, m0_q), m0_text = worst(m4), worst(m0, "act_q"), worst(m0)[0]
     ll_text, llb_text = worst(ll)[0], worst(llb)[0]
     r4, r0, rll = over(m4, cpb["cortex-m4f"]), over(m0, cpb["cortex-m0plus"]), over(ll, llb)
-    return ["| target (CartPole snn8-hdc, -Os unless noted; judged on the max where measured) | measured | limit | met |",
-            "|---|---|---|---|",
+    return ["| target (CartPole snn8-hdc, -Os unless noted; judged on the max where measured) | measured | limit "
+            "| met |", "|---|---|---|---|",
             f"| Cortex-M4F instructions per action, float entry | {m4_text} | 200 | {ok(m4_act <= 200)} |",
             f"| Cortex-M0+ instructions per action, integer entry | {m0q_text} | 300 | {ok(m0_q <= 300)} |",
             f"| Cortex-M0+ float entry (soft-float scaling), reported | {m0_text} | - | - |",

@@ -1,8 +1,8 @@
 """The Cortex-M targets: arm-none-eabi-gcc, freestanding with runtime/mcu/cortex_m's startup
 and linker scripts, run under QEMU with semihosting (the harness writes on the host's
 stderr). Each call is counted in instructions from QEMU's execution log, between its pair
-of marker calls: every instruction from the call to its return, library routines included. The stack a call uses is found by painting RAM below the stack pointer
-(in the harness)."""
+of marker calls: every instruction from the call to its return, library routines included.
+The stack a call uses is found by painting RAM below the stack pointer (in the harness)."""
 
 from __future__ import annotations
 
@@ -69,13 +69,14 @@ class CortexM(Firmware):
         """Run elf under QEMU with its execution log streamed through a pipe (a call of a
         large float model logs hundreds of MB): the harness's text, and per marker pair the
         instructions counted (BlockCounter)."""
-        errors = self.dir / "qemu-stderr.txt"
+        errors = elf.with_suffix(".stderr")
         cmd = [self.tool(QEMU), "-M", self.spec.machine, "-nographic", "-semihosting-config",
                "enable=on,target=native", "-d", "in_asm,exec,nochain", "-D", "/dev/stdout", "-kernel", str(elf)]
         counter = BlockCounter(begin, end)
+        timed_out = threading.Event()
         with open(errors, "w") as err:
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL)
-            watchdog = threading.Timer(timeout, proc.kill)
+            watchdog = threading.Timer(timeout, lambda: (timed_out.set(), proc.kill()))
             watchdog.start()
             try:
                 tail = b""
@@ -87,21 +88,26 @@ class CortexM(Firmware):
                 code = proc.wait()
             finally:
                 watchdog.cancel()
+                if proc.poll() is None:  # a log the counter refused: stop QEMU too
+                    proc.kill()
+                    proc.wait()
                 proc.stdout.close()
         text = errors.read_text()  # semihosting writes on QEMU's stderr
         errors.unlink()
+        what = f"{QEMU} -M {self.spec.machine}"
+        if timed_out.is_set():
+            raise HypersnnError(f"{what}: timed out after {timeout:.0f} s")
         if code != 0:
             first = text.strip().splitlines()
-            raise HypersnnError(f"{QEMU} -M {self.spec.machine} failed: "
-                                f"{first[0] if first else 'exit ' + str(code)}")
+            raise HypersnnError(f"{what} failed: {first[0] if first else 'exit ' + str(code)}")
         return ANSI.sub("", text).replace("\n", ""), counter.counts
 
 
 # QEMU's `-d in_asm,exec,nochain` log, line by line: "IN:" opens the guest code of a block it
 # has just translated, one "0x<pc>:" line per instruction; "Trace" is the entry into a block,
 # with [cs_base/pc/flags/cflags], the key QEMU itself finds the block by
-_LOG_LINE = re.compile(rb"^(?:(IN:)|0x([0-9a-f]+):|Trace \d+: 0x[0-9a-f]+ \[(([0-9a-f]+)/([0-9a-f]+)/[0-9a-f]+/[0-9a-f]+)\])",
-                       flags=re.M)
+_LOG_LINE = re.compile(rb"^(?:(IN:)|0x([0-9a-f]+):|"
+                       rb"Trace \d+: 0x[0-9a-f]+ \[(([0-9a-f]+)/([0-9a-f]+)/[0-9a-f]+/[0-9a-f]+)\])", flags=re.M)
 
 
 class BlockCounter:
@@ -136,10 +142,10 @@ class BlockCounter:
                 self._enter(m.group(3), int(m.group(5), 16))
 
     def _enter(self, key: bytes, pc: int) -> None:
-        if self._reading:  # the first entry of the block just translated
-            if self._block[0] != pc:
-                raise HypersnnError(f"the execution log enters 0x{pc:x} after translating 0x{self._block[0] or 0:x}")
-            self._length[key] = self._block[1]
+        if self._reading:  # normally the first entry of the block just translated
+            if self._block[0] == pc:
+                self._length[key] = self._block[1]
+            # else a block translated and not entered: unknown, so an error if it is ever counted
             self._reading = False
         if self._state == "outside":
             if pc == self.begin:
