@@ -325,7 +325,9 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
                     "since their commit; their figures are that C's): " + "; ".join(stale_runs) + ".")
     print("\n" + summary)
     template = (ROOT / "benchmarks" / "mcu.md.in").read_text()
-    text = (template.replace("@SUMMARY@", summary).replace("@ACCEPTANCE@", "\n".join(acceptance()))
+    scaling = ROOT / "benchmarks" / "results" / "scaling.md"  # bench_scaling.py's table and sentences
+    scaling_text = scaling.read_text().strip() if scaling.exists() else "(not measured yet: run bench_scaling.py)"
+    text = (template.replace("@SCALING@", scaling_text).replace("@SUMMARY@", summary).replace("@ACCEPTANCE@", "\n".join(acceptance()))
             .replace("@TASKS@", "\n".join(sections).rstrip()).replace("@MACHINE@", machine))
     (ROOT / "docs" / "mcu.md").write_text(text)
     print("wrote docs/mcu.md")
