@@ -136,11 +136,14 @@ def test_verify_of_a_wide_model_keeps_memory_flat(tmp_path):
     """hidden=[4096] at T=4: one batch of the 23,188 edge inputs used to be traced at once
     (about 24,600 int64 values each, 4.6 GB per side). Every batch is now chunked."""
     model = _wide_checkpoint(tmp_path / "wide.pt", 4096)
-    script = ("import resource, sys\n"
+    # VmHWM, this process's own peak: ru_maxrss is not, as Linux carries the parent's peak
+    # across fork and exec (a pytest worker that held 1.6 GB made every child "peak" there)
+    script = ("import sys\n"
               "from hypersnn_codegen.commands.cli import main\n"
               f"rc = main(['verify', {str(model)!r}, '--episodes', '1', '--max-steps', '20',\n"
               "           '--random-inputs', '2000', '--quiet'])\n"
-              "print('maxrss_kb', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+              "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM:')][0].split()[1]\n"
+              "print('maxrss_kb', hwm)\n"
               "sys.exit(rc)\n")
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
