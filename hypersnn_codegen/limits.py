@@ -63,3 +63,7 @@ MAX_SB3_TOTAL_BYTES = 512 << 20  # declared sizes of all members together
 MAX_SB3_COMPRESSION_RATIO = 100  # inflated / compressed size of a compressed member (DEFLATE reaches ~1000)
 MAX_SB3_DATA_BYTES = 32 << 20  # the `data` JSON (its cloudpickled fields are base64 text: never unpickled)
 MAX_SB3_STATE_ELEMENTS = 4 * MAX_PARAMETERS  # all tensors of policy.pth (target and value networks too)
+
+# `mcu`: the inputs each entry is measured on, one call each (their mean and maximum per
+# action): closed-loop steps (a classifier's first test samples), random, edge rows
+MEASURE_INPUTS = {"trace": 32, "random": 16, "edge": 16}

@@ -8,6 +8,7 @@ from pathlib import Path
 from hypersnn_codegen.commands.options import add_env, add_json, add_models, add_quiet, nonnegative, use_env
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.fileio import check_file, write_json
+from hypersnn_codegen.limits import MEASURE_INPUTS
 
 NAME = "mcu"
 
@@ -18,7 +19,8 @@ def add_parser(sub) -> None:
                                     "run it emulated (QEMU; simavr for AVR), compare every action and trace value "
                                     "with the reference, and measure flash, static RAM, stack and instructions "
                                     "per action (CPU cycles on AVR): the mean and the maximum over one call per "
-                                    "measurement input (32 closed-loop steps, 16 random, 16 edge rows; the JSON "
+                                    f"measurement input ({MEASURE_INPUTS['trace']} closed-loop steps, {MEASURE_INPUTS['random']} random, "
+                                    f"{MEASURE_INPUTS['edge']} edge rows; the JSON "
                                     "also has one call on the first step, and the input that gave the maximum). "
                                     "Exit 1 on any mismatch.")
     add_models(mc)

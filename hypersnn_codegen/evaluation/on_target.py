@@ -20,6 +20,7 @@ from hypersnn_codegen.codegen.render import default_name
 from hypersnn_codegen.envs.problem import classifier_data, is_classifier
 from hypersnn_codegen.envs.rollout import run_episodes
 from hypersnn_codegen.errors import HypersnnError
+from hypersnn_codegen.limits import MEASURE_INPUTS
 from hypersnn_codegen.evaluation.verify import edge_observations, random_observations
 from hypersnn_codegen.model.checkpoint import build_model, read
 from hypersnn_codegen.targets.registry import check_tools, firmware
@@ -73,7 +74,6 @@ def observations(model, kind: str, episodes_steps: int = 500, random_count: int 
 # of the closed-loop trace (a classifier: of its test set), random observations and edge rows.
 # 64 calls in one emulator run keep a shipped spiking model at a few seconds per target on
 # Cortex-M (LunarLander snn8 T=4: about 1.5 million instructions per entry).
-MEASURE_INPUTS = {"trace": 32, "random": 16, "edge": 16}
 
 
 def _range_limits(model) -> np.ndarray:
