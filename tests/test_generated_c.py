@@ -103,14 +103,15 @@ def test_working_arrays_are_locals_of_the_stack_layer_functions():
     in as an array, GCC recomputed its address at every stored spike: 2 instructions each
     on a Cortex-M4); their _scratch variants, which only the scratch entries call, take it
     from the caller's buffer. The traced twins keep it local too; the stack network
-    declares only the layer outputs."""
+    declares only the layer outputs. The action entries pass spike counts (64 per layer:
+    one list entry per input that spiked), the trace entries the spike trains (256)."""
     ll = _code(_header(hypersnn_codegen.load(ROOT / "examples/lunarlander/snn8-T4.pt"), "ll"))
     functions = _functions(ll)
-    for fn in ("ll_l1", "ll_out", "ll_l1_traced", "ll_out_traced"):
+    for fn, size in (("ll_l1", 64), ("ll_out", 64), ("ll_l1_traced", 256), ("ll_out_traced", 256)):
         assert "active" not in _params(ll, fn), fn
-        assert functions[fn].startswith("    uint16_t active[256];\n"), fn
+        assert functions[fn].startswith(f"    uint16_t active[{size}];\n"), fn
     for fn in ("ll_l1_scratch", "ll_out_scratch"):
-        assert _params(ll, fn).endswith("uint16_t active[256]"), fn
+        assert _params(ll, fn).endswith("uint16_t active[64]"), fn
     assert "active" not in functions["ll_network"] + functions["ll_network_traced"]
     assert "ll_l1_scratch(s->s0, s->s1, s->active)" in functions["ll_network_scratch"]
     assert "ll_l1_scratch" not in functions["ll_network"] + functions["ll_act"]
@@ -246,7 +247,8 @@ def test_a_scratch_buffer_too_small_is_caught(tmp_path, gcc):
 def test_scratch_bytes_is_the_working_memory(example_model_path):
     """CartPole snn8-hdc: 4 quantized inputs, 10 spikes and one query word: 18 bytes, 20
     with the struct's alignment (4, its uint32_t); LunarLander snn8-T4 has two spike
-    buffers and the active list (the readout's two words of lane sums are a local)."""
+    buffers of spike counts and the active list (the readout's two words of lane sums are a
+    local)."""
     header = _header(hypersnn_codegen.load(example_model_path), "pole")
     assert "#define POLE_SCRATCH_BYTES 20\n#define POLE_SCRATCH_ALIGN 4\n" in header
     assert re.search(r"typedef struct pole_scratch \{\n    uint32_t query\[1\];\n    int8_t xq\[4\];\n"
@@ -255,9 +257,10 @@ def test_scratch_bytes_is_the_working_memory(example_model_path):
     members = dict((v, (t, int(n))) for t, v, n in re.findall(r"^    (\w+) (\w+)\[(\d+)\];$",
                                                               ll.split("typedef struct ll_scratch {")[1]
                                                               .split("} ll_scratch_t;")[0], flags=re.M))
-    assert members == {"active": ("uint16_t", 256), "xq": ("int8_t", 8), "s0": ("uint8_t", 256),
-                       "s1": ("uint8_t", 256)}
-    assert "#define LL_SCRATCH_BYTES 1032\n" in ll  # 512 + 8 + 256 + 256
+    # the action entries pass spike counts, 64 per layer (the trace entries: 4 x 64 spikes)
+    assert members == {"active": ("uint16_t", 64), "xq": ("int8_t", 8), "s0": ("uint8_t", 64),
+                       "s1": ("uint8_t", 64)}
+    assert "#define LL_SCRATCH_BYTES 264\n" in ll  # 128 + 8 + 64 + 64
 
 
 def test_layer_functions_are_inlined_at_os_on_avr(example_model_path, tmp_path):

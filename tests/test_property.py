@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hypersnn_codegen.training.convert import convert_hidden, input_scale
-from hypersnn_codegen.model.layers import SpikingLinear, integrate_and_fire, quantize_input
+from hypersnn_codegen.model.layers import SpikingLinear, integrate_and_fire, quantize_input, spike_counts
 
 
 def cq_times_T(z: Fraction, T: int) -> int:
@@ -107,6 +107,7 @@ def test_integrate_and_fire_closed_form(drive, theta, T):
     spikes = integrate_and_fire(np.array([[drive]]), np.array([theta]), T)
     count = int(spikes.sum())
     assert count == min(max((T * drive) // theta, 0), T)
+    assert int(spike_counts(np.array([drive]), np.array([theta]), T)[0]) == count  # the C's action entries
     # and the train itself: spike at step t iff the count first reaches floor((t+1) I / theta)
     if 0 <= drive < theta:
         assert [int(v) for v in spikes[0, :, 0]] == [((t + 1) * drive) // theta - (t * drive) // theta

@@ -18,7 +18,7 @@ import numpy as np
 
 from hypersnn_codegen import __version__
 from hypersnn_codegen.errors import HypersnnError
-from hypersnn_codegen.model.layers import ACTION, Slot, counter_ctype, index_ctype
+from hypersnn_codegen.model.layers import ACTION, SPIKES, Slot, counter_ctype, index_ctype
 from hypersnn_codegen.model.layers.cformat import LINE_WIDTH
 from hypersnn_codegen.model.layers.ctypes import CTYPE_BYTES
 from hypersnn_codegen.model.layers.float_linear import AVR_MAX_OBJECT
@@ -151,12 +151,17 @@ def _layer_views(env: jinja2.Environment, model: Model, name: str) -> list[dict]
 
     lives = [partial(live) if layer.computes_live_only else None
              for layer, live in zip(layers, model.live_outputs())]
+    # spike counts instead of trains where the next layer reads only counts (with T = 1 a
+    # count is the spike: nothing to gain, and the code stays as it was)
+    counts = [k + 1 < len(layers) and layer.gives == SPIKES and getattr(layer, "T", 1) > 1
+              and layers[k + 1].reads_counts for k, layer in enumerate(layers)]
     views = []
     previous = "obs"
     for k, (layer, number) in enumerate(zip(layers, model.numbers)):
         slot = Slot(name=name, number=number, input=previous, output=layer.c_output(number),
                     counter=counter, active_type=active_type, live_out=lives[k],
-                    live_in=lives[k - 1] if k > 0 else None)
+                    live_in=lives[k - 1] if k > 0 else None,
+                    counts_in=k > 0 and counts[k - 1], counts_out=counts[k])
         views.append(dict(layer.view(slot), module=env.get_template(layer.template).module,
                           returns="int" if layer.gives == ACTION else "void"))
         previous = slot.output
@@ -185,27 +190,37 @@ def _calls(views: list[dict], n_inputs: int) -> tuple[list[dict], list[tuple[str
         assert old is None or old[0] == ctype, f"scratch member {var}: {old[0]} and {ctype}"
         members[var] = (ctype, max(count, old[1] if old else 0))
 
-    arrays = {"obs": ("float", n_inputs)}  # the C array each name holds: (type, count)
-    for v in views:
-        if v.get("buffer"):
-            arrays[v["output"]] = v["buffer"]
-            member(v["buffer"][0], v["output"], v["buffer"][1])
-    calls = []
-    for v in views:
+    def signature_of(v: dict, arrays: dict, buffer, scratch) -> tuple[list, list, list, list]:
         params, args = [], []
         if "input" in v:
             ctype, count = arrays[v["input"]]
             params.append(f"const {ctype} {v['input']}[{count}]")
             args.append(v["input"])
-        if v.get("buffer"):
-            params.append(f"{v['buffer'][0]} {v['output']}[{v['buffer'][1]}]")
+        if buffer:
+            params.append(f"{buffer[0]} {v['output']}[{buffer[1]}]")
             args.append(v["output"])
-        work, work_args = [], []
-        for ctype, var, count in v.get("scratch", []):
+        work = [f"{ctype} {var}[{count}]" for ctype, var, count in scratch]
+        return params, args, work, [var for _, var, _ in scratch]
+
+    # the action entries' arrays (the scratch struct's members) and the trace entries' own,
+    # which differ where a layer passes spike counts in the one and spike trains in the other
+    arrays = {"obs": ("float", n_inputs)}  # the C array each name holds: (type, count)
+    trace_arrays = dict(arrays)
+    for v in views:
+        if v.get("buffer"):
+            arrays[v["output"]] = v["buffer"]
+            trace_arrays[v["output"]] = v.get("trace_buffer", v["buffer"])
+            member(v["buffer"][0], v["output"], v["buffer"][1])
+    calls = []
+    for v in views:
+        scratch = v.get("scratch", [])
+        for ctype, var, count in scratch:
             member(ctype, var, count)
-            work.append(f"{ctype} {var}[{count}]")
-            work_args.append(var)
-        calls.append(dict(v, params=params, args=args, work=work,
+        params, args, work, work_args = signature_of(v, arrays, v.get("buffer"), scratch)
+        trace_params, _, trace_work, _ = signature_of(v, trace_arrays, v.get("trace_buffer", v.get("buffer")),
+                                                      v.get("trace_scratch", scratch))
+        calls.append(dict(v, params=params, args=args, work=work, trace_params=trace_params,
+                          trace_work=trace_work,
                           scratch_prefix=v["prefix"] + "_scratch" if work else v["prefix"],
                           scratch_params=params + work,
                           scratch_args=[a if a == "obs" else f"s->{a}" for a in args + work_args]))
@@ -220,6 +235,12 @@ def _buffers(calls: list[dict], members: list[tuple[str, str, int]]) -> list[tup
     entries declare (the working arrays are locals of the layer functions)."""
     outputs = {c["output"] for c in calls if c.get("buffer")}
     return [m for m in members if m[1] in outputs]
+
+
+def _trace_buffers(calls: list[dict], members: list[tuple[str, str, int]]) -> list[tuple[str, str, int]]:
+    """The layer outputs the trace network declares: as _buffers, at their traced sizes."""
+    sizes = {c["output"]: c.get("trace_buffer", c["buffer"]) for c in calls if c.get("buffer")}
+    return [(sizes[var][0], var, sizes[var][1]) for _, var, _ in members if var in sizes]
 
 
 def _scratch(members: list[tuple[str, str, int]]) -> dict:
@@ -245,7 +266,8 @@ def _render_float(env: jinja2.Environment, model: Model, name: str, source: str)
     views = _layer_views(env, model, name)
     calls, members = _calls(views, model.n_inputs)
     ctx = _header_context(model, name, source, views)
-    ctx.update(_scratch(members), network_layers=calls, buffers=_buffers(calls, members))
+    ctx.update(_scratch(members), network_layers=calls, buffers=_buffers(calls, members),
+               trace_buffers=_trace_buffers(calls, members))
     return env.get_template("float_model.h.j2").render(ctx, last_output=views[-1]["output"])
 
 
@@ -254,7 +276,8 @@ def _render_integer(env: jinja2.Environment, model: Model, name: str, source: st
     calls, members = _calls(views, model.n_inputs)  # the quantizer's xq: the network's input
     first, second = model.layers[0], model.layers[1]
     ctx = _header_context(model, name, source, views)
-    ctx.update(_scratch(members), buffers=_buffers(calls[1:], members), input_bits=first.bits,
+    ctx.update(_scratch(members), buffers=_buffers(calls[1:], members),
+               trace_buffers=_trace_buffers(calls[1:], members), input_bits=first.bits,
                weight_bits=second.weight_bits, T=second.T, input_ctype=first.ctype, input_layer=views[0],
                network_layers=calls[1:])
     return env.get_template("model.h.j2").render(ctx)

@@ -18,7 +18,7 @@ from hypersnn_codegen.model.layers.base import ACTION, FLOAT, INT, SPIKES, Layer
 from hypersnn_codegen.model.layers.bits import hamming_classify, pack_bits
 from hypersnn_codegen.model.layers.ctypes import (INT32_MAX, INT64_MAX, accumulator_ctype, counter_ctype,
                                                   ctype_bytes, index_ctype, signed_ctype, unsigned_ctype)
-from hypersnn_codegen.model.layers.fire import integrate_and_fire
+from hypersnn_codegen.model.layers.fire import integrate_and_fire, spike_counts
 from hypersnn_codegen.model.layers.float_linear import FloatLinear, float_argmax
 from hypersnn_codegen.model.layers.hamming import HammingClassifier
 from hypersnn_codegen.model.layers.input_quantizer import InputQuantizer, quantize_input

@@ -31,8 +31,11 @@ class TraceField:
 class Slot:
     """Where a layer sits in its model, as its view and its C need it: the model's C name,
     its number among the numbered layers (trace fields layerN_..., C prefix NAME_lN), the C
-    variables it reads and writes, the model's loop counter and active-column types, and the
-    live neurons (None: all) of its output and of its input."""
+    variables it reads and writes, the model's loop counter and active-column types, the
+    live neurons (None: all) of its output and of its input, and whether the action entries
+    pass spike counts instead of spike trains into it (counts_in) or out of it (counts_out):
+    a layer that integrates its input's spikes over all T steps needs only how often each
+    input spiked, so its predecessor's action entry writes counts 0..T, not T spike vectors."""
 
     name: str
     number: int
@@ -42,6 +45,8 @@ class Slot:
     active_type: str
     live_out: list[int] | None = None
     live_in: list[int] | None = None
+    counts_in: bool = False
+    counts_out: bool = False
 
 
 class Layer:
@@ -56,6 +61,7 @@ class Layer:
     prepares_input: ClassVar[bool] = False  # only rescales the model's input (report: "input" group)
     traces_model_input: ClassVar[bool] = False  # first in a model: the trace starts with "input"
     computes_live_only: ClassVar[bool] = False  # the action entries compute only its live outputs
+    reads_counts: ClassVar[bool] = False  # uses only the spike count of each input over the T steps
     checkpoint_output: ClassVar[str | None] = None  # the architecture.output it is, if an output kind
 
     # reference

@@ -27,3 +27,15 @@ def integrate_and_fire(drive: np.ndarray, threshold: np.ndarray, T: int,
             add_ops(tally, add_kind, np.count_nonzero(fired))
         spikes[..., t, :] = fired
     return spikes
+
+
+def spike_counts(drive: np.ndarray, threshold: np.ndarray, T: int) -> np.ndarray:
+    """The spike count of integrate_and_fire over T steps, in closed form:
+    clamp(floor(T * drive / threshold), 0, T). With reset by subtraction the membrane after
+    t steps is t * drive minus threshold per spike so far: a drive below the threshold keeps
+    it in [0, threshold) and gives floor(t * drive / threshold) spikes, one at or above it
+    spikes every step, a negative one never. The C's action entries compute this where the
+    next layer reads only counts (by repeated subtraction: no division), the trace entries
+    the T steps."""
+    drive = np.asarray(drive, dtype=np.int64)
+    return np.clip(np.floor_divide(T * drive, threshold), 0, T).astype(np.uint8)

@@ -30,6 +30,7 @@ class IntegerReadout(WeightMatrix, Layer):
     takes: ClassVar[str] = SPIKES
     gives: ClassVar[str] = ACTION
     checkpoint_output: ClassVar[str | None] = "readout"
+    reads_counts: ClassVar[bool] = True  # A = W c + T b: only the input spike counts c matter
 
     @property
     def n_classes(self) -> int:
@@ -122,12 +123,13 @@ class IntegerReadout(WeightMatrix, Layer):
                     counter=slot.counter, active_type=slot.active_type, in_index=index_ctype(self.n_in - 1),
                     current_bound=self.current_bound(), weight=c_rows(self.weight),
                     itype=self.initial_ctype, init=c_list([c_int(v) for v in self.initial_current]),
-                    input=slot.input, live_in=slot.live_in, paired=paired,
+                    input=slot.input, live_in=slot.live_in, paired=paired, counts_in=slot.counts_in,
                     paired_table=None if paired is None else c_rows(paired.pack(self.weight), fmt=c_hex32),
                     live_in_list=c_list(slot.live_in or []),
                     # working memory: the active input columns (the classes' paired sums are
                     # a local of its function: kept in registers, as the spike layers' blocks)
-                    scratch=[(slot.active_type, "active", self.T * self.n_in)])
+                    scratch=[(slot.active_type, "active", self.n_in if slot.counts_in else self.T * self.n_in)],
+                    trace_scratch=[(slot.active_type, "active", self.T * self.n_in)])
 
     # NIR (codegen/formats/nir.py builds the nodes from this plain data)
     def nir_form(self, T: int) -> dict:

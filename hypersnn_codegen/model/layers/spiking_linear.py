@@ -51,6 +51,11 @@ class SpikingLinear(WeightMatrix, Layer):
         return SPIKES if self.input_kind == "spikes" else INT
 
     @property
+    def reads_counts(self) -> bool:  # type: ignore[override]
+        """A spike-input layer sums its input over all T steps (A = W c + T b, c the counts)."""
+        return self.input_kind == "spikes"
+
+    @property
     def steps(self) -> int:
         """Input vectors summed into one current: T spike vectors, or the one integer input."""
         return self.T if self.input_kind == "spikes" else 1
@@ -218,15 +223,22 @@ class SpikingLinear(WeightMatrix, Layer):
             init=c_list([c_int(v) for v in self.initial_current]),
             threshold=c_list([c_int(v) for v in self.step_threshold]),
             input=slot.input, output=slot.output, live_out=live_out,
+            counts_in=slot.counts_in, counts_out=slot.counts_out,
             live_in=slot.live_in if spike_input else None,
             paired=paired, order=order,
             paired_table=None if paired is None else c_rows(paired.pack(self.weight, order), fmt=c_hex32),
             live_words=paired.words_for(len(live_out)) if paired and live_out else None,
             order_list=c_list(order or []), live_list=c_list(live_out or []),
             live_in_list=c_list(slot.live_in or []),
-            buffer=("uint8_t", self.T * self.n_out),
-            # working memory beyond its output: the list of active input columns
-            scratch=[(slot.active_type, "active", self.T * self.n_in)] if spike_input else [])
+            # its output: spike counts [n_out] in the action entries where the next layer reads
+            # only those, the spikes [T * n_out] otherwise and in the trace entries
+            buffer=(self.count_ctype, self.n_out) if slot.counts_out else ("uint8_t", self.T * self.n_out),
+            trace_buffer=("uint8_t", self.T * self.n_out),
+            # working memory beyond its output: the list of active input columns (each input
+            # once where it reads counts, else each spike)
+            scratch=[(slot.active_type, "active", self.n_in if slot.counts_in else self.T * self.n_in)]
+            if spike_input else [],
+            trace_scratch=[(slot.active_type, "active", self.T * self.n_in)] if spike_input else [])
 
     # NIR (codegen/formats/nir.py builds the nodes from this plain data; model/ knows no nir)
     def nir_form(self, T: int) -> dict:
