@@ -10,7 +10,7 @@
 
 #include <stdint.h>
 
-#define HYPERSNN_RUNTIME_VERSION 4
+#define HYPERSNN_RUNTIME_VERSION 5
 
 /*
  * Constant tables stay in flash. On AVR, where flash and RAM are separate address spaces,
@@ -143,6 +143,38 @@ static inline uint32_t hsnn_popcount32(uint32_t v)
     v = v + (v >> 8);
     v = v + (v >> 16);
     return v & UINT32_C(0x3F);
+}
+
+/*
+ * Packed 16-bit multiply-accumulate, for layers whose weights and inputs fit 16 bits and
+ * whose accumulator is 32 bits. On cores with the DSP extension (__ARM_FEATURE_DSP:
+ * Cortex-M4, M7, M33, M55) HSNN_DSP is 1 and hsnn_smlad is the SMLAD instruction through
+ * ACLE: acc + lo(a) * lo(b) + hi(a) * hi(b), the halves signed, in one instruction; the
+ * model headers then hold such layers' weights in 16-bit pairs. Elsewhere HSNN_DSP is 0
+ * and they use their plain tables, unless HSNN_DSP_PORTABLE is defined: the same packed
+ * code in portable C, so that a host test runs the DSP path against the reference.
+ * Define HSNN_NO_DSP to use the plain code on a DSP core. Exact: every partial sum of a
+ * layer is within its proven 32-bit bound, so SMLAD never wraps.
+ */
+#if defined(__ARM_FEATURE_DSP) && !defined(HSNN_NO_DSP)
+#include <arm_acle.h>
+#define HSNN_DSP 1
+#define hsnn_smlad(a, b, acc) __smlad((a), (b), (acc))
+#elif defined(HSNN_DSP_PORTABLE)
+#define HSNN_DSP 1
+static inline int32_t hsnn_smlad(uint32_t a, uint32_t b, int32_t acc)
+{
+    return acc + (int32_t)(int16_t)(a & 0xFFFFu) * (int32_t)(int16_t)(b & 0xFFFFu)
+           + (int32_t)(int16_t)(a >> 16) * (int32_t)(int16_t)(b >> 16);
+}
+#else
+#define HSNN_DSP 0
+#endif
+
+/* Two signed 16-bit values in one word, lo in the low half (the operand of hsnn_smlad). */
+static inline uint32_t hsnn_pack16(int32_t lo, int32_t hi)
+{
+    return ((uint32_t)lo & 0xFFFFu) | ((uint32_t)hi << 16);
 }
 
 #endif /* HYPERSNN_RUNTIME_H */

@@ -153,6 +153,26 @@ class SpikingLinear(WeightMatrix, Layer):
         return PairedWeights.of(self.weight, self.T * self.n_in)
 
     @property
+    def packed16(self) -> int | None:
+        """The words per neuron of the 16-bit weight pairs the embedding layer multiplies by
+        packed-input pairs on DSP cores (hsnn_smlad, two multiply-adds per instruction), or
+        None where that is not exact: the weights and inputs must fit 16 bits and the
+        accumulator must be 32 bits (every partial sum is within its bound)."""
+        if self.input_kind != "integer" or self.acc_ctype != "int32_t":
+            return None
+        if int(np.max(np.abs(self.weight), initial=0)) > 32767 or self.input_max > 32767:
+            return None
+        return (self.n_in + 1) // 2
+
+    def pack16(self) -> np.ndarray:
+        """[n_out, packed16] uint32: word [j][p] holds w[j][2p] (low half, two's complement)
+        and w[j][2p + 1] (high half; 0 past the last input)."""
+        w = np.zeros((self.n_out, 2 * self.packed16), dtype=np.int64)
+        w[:, :self.n_in] = self.weight
+        w &= 0xFFFF
+        return (w[:, 0::2] | (w[:, 1::2] << 16)).astype(np.uint32)
+
+    @property
     def table_bytes(self) -> int:
         """The constant tables the C holds: weights, initial currents, thresholds."""
         paired = self.paired
@@ -225,7 +245,8 @@ class SpikingLinear(WeightMatrix, Layer):
             input=slot.input, output=slot.output, live_out=live_out,
             counts_in=slot.counts_in, counts_out=slot.counts_out,
             live_in=slot.live_in if spike_input else None,
-            paired=paired, order=order,
+            paired=paired, order=order, packed16=self.packed16,
+            weight16=c_rows(self.pack16(), fmt=c_hex32) if self.packed16 else None,
             paired_table=None if paired is None else c_rows(paired.pack(self.weight, order), fmt=c_hex32),
             live_words=paired.words_for(len(live_out)) if paired and live_out else None,
             order_list=c_list(order or []), live_list=c_list(live_out or []),

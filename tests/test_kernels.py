@@ -1,0 +1,97 @@
+"""The fast forms of the action entries (issue 21) equal the reference: spike counts passed
+between layers instead of spike trains, and on DSP cores the 16-bit packed
+multiply-accumulate of the embedding layer (hsnn_smlad), here compiled in portable C on the
+host (HSNN_DSP_PORTABLE) so that every input and every trace field is compared."""
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hypersnn_codegen
+from hypersnn_codegen.backends.host_c import CompiledModel
+from hypersnn_codegen.codegen.render import render, write_files
+from hypersnn_codegen.evaluation.verify import Comparison, compare, edge_observations, random_observations
+from hypersnn_codegen.model.layers import SpikingLinear
+
+from conftest import random_integer_model
+
+ROOT = Path(__file__).resolve().parents[1]
+PORTABLE_DSP = ("-DHSNN_DSP_PORTABLE",)
+
+
+def _exact(model, flags, rng, n=3000) -> Comparison:
+    compiled = CompiledModel(model, "k", extra_flags=flags)
+    obs = np.concatenate([random_observations(model, rng, n), edge_observations(model, rng, 2000)])
+    cmp = Comparison()
+    compare(model, compiled, obs, cmp)
+    return cmp
+
+
+@pytest.mark.parametrize("path", ["lunarlander/snn8-T4.pt", "lunarlander/snn8-T2.pt", "lunarlander/snn8-hdc-T4.pt",
+                                  "lunarlander/snn32-T4.pt", "acrobot/snn8.pt", "mountaincar/snn8-hdc.pt",
+                                  "digits/snn8-hdc-T2.pt"])
+@pytest.mark.parametrize("flags", [(), PORTABLE_DSP], ids=["plain", "dsp"])
+def test_shipped_models_are_exact_in_both_forms(path, flags):
+    cmp = _exact(hypersnn_codegen.load(ROOT / "examples" / path), flags, np.random.default_rng(3))
+    assert cmp.samples > 4000 and cmp.mismatches == 0, cmp.fields
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_random_models_are_exact_in_both_forms(seed):
+    """Odd and even fan-ins, 1-3 hidden layers, T = 1..4, HDC and readout outputs, weights
+    anywhere in their 8-bit range: the DSP path and the counts match the reference."""
+    rng = np.random.default_rng(seed)
+    model = random_integer_model(rng, T=int(rng.integers(1, 5)))
+    for flags in ((), PORTABLE_DSP):
+        cmp = _exact(model, flags, np.random.default_rng(seed + 100), n=1500)
+        assert cmp.mismatches == 0, (flags, cmp.fields)
+
+
+def test_counts_are_passed_only_where_the_next_layer_reads_counts():
+    """LunarLander snn8-hdc-T4: the embedding feeds an averaging IF layer (counts), which
+    feeds the HDC layer (spike positions t * 64 + j: spike trains)."""
+    header = render(hypersnn_codegen.load(ROOT / "examples/lunarlander/snn8-hdc-T4.pt"), "h")["h.h"]
+    assert "HSNN_INLINE void h_l0(const int8_t xq[8], uint8_t s0[64])" in header
+    assert "HSNN_INLINE void h_l1(const uint8_t s0[64], uint8_t s1[256])" in header
+    traced = header.split("#ifdef HYPERSNN_ENABLE_TRACE")[1]
+    assert "static inline void h_l0_traced(const int8_t xq[8], uint8_t s0[256], h_trace_t *tr)" in traced
+
+
+def test_the_dsp_form_is_chosen_only_where_it_is_exact():
+    layer = hypersnn_codegen.load(ROOT / "examples/lunarlander/snn8-T4.pt").layers[1]
+    assert isinstance(layer, SpikingLinear) and layer.packed16 == 4
+    w = layer.pack16()
+    assert w.shape == (64, 4) and w.dtype == np.uint32
+    lo = (w & 0xFFFF).astype(np.int64)
+    lo[lo >= 32768] -= 65536
+    assert lo.tolist() == layer.weight[:, 0::2].tolist()
+    wide = SpikingLinear(weight=np.array([[40000, 1, 2]]), bias=np.array([0]), threshold=np.array([1]), T=1,
+                         input_kind="integer", input_max=127, weight_bits=17)
+    assert wide.packed16 is None  # a weight beyond 16 bits
+    spikes = hypersnn_codegen.load(ROOT / "examples/lunarlander/snn8-T4.pt").layers[2]
+    assert spikes.packed16 is None  # spike input: the paired lanes instead
+    snn32 = hypersnn_codegen.load(ROOT / "examples/lunarlander/snn32-T4.pt").layers[1]
+    assert snn32.packed16 is None  # 64-bit accumulator
+
+
+@pytest.mark.parametrize("cpu, dsp", [("cortex-m4", True), ("cortex-m3", False), ("cortex-m0plus", False)])
+def test_smlad_is_used_on_dsp_cores_only(cpu, dsp, tmp_path):
+    cc = shutil.which("arm-none-eabi-gcc")
+    if cc is None:
+        pytest.fail("arm-none-eabi-gcc is required")
+    write_files(render(hypersnn_codegen.load(ROOT / "examples/lunarlander/snn8-T4.pt"), "ll"), tmp_path)
+    (tmp_path / "use.c").write_text('#include "ll.h"\nint use(const int8_t *x) { return ll_act_q(x); }\n')
+    obj = tmp_path / "use.o"
+    subprocess.run([cc, f"-mcpu={cpu}", "-mthumb", "-Os", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
+                    "-c", str(tmp_path / "use.c"), "-o", str(obj)], check=True)
+    asm = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True, check=True).stdout
+    assert bool(re.search(r"\bsmlad\b", asm)) == dsp
+    if dsp:  # and HSNN_NO_DSP turns it off
+        subprocess.run([cc, f"-mcpu={cpu}", "-mthumb", "-Os", "-DHSNN_NO_DSP", "-c", str(tmp_path / "use.c"),
+                        "-o", str(obj)], check=True)
+        asm = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True).stdout
+        assert not re.search(r"\bsmlad\b", asm)
