@@ -171,6 +171,21 @@ static inline int32_t hsnn_smlad(uint32_t a, uint32_t b, int32_t acc)
 #define HSNN_DSP 0
 #endif
 
+/*
+ * Layers with wide weights (32-bit, or wide fan-ins) can sum their spikes two neurons per
+ * 32-bit addition in 8-bit digit planes (the model header's _paired tables), or one neuron
+ * per 64-bit multiply-accumulate of their plain weights. The planes win where that
+ * multiply is a library call: Thumb-1 cores (Cortex-M0/M0+). Define HSNN_WIDE_PLANES to 0
+ * or 1 to choose (the tests run both forms on the host).
+ */
+#ifndef HSNN_WIDE_PLANES
+#if defined(__ARM_ARCH_ISA_THUMB) && __ARM_ARCH_ISA_THUMB == 1
+#define HSNN_WIDE_PLANES 1
+#else
+#define HSNN_WIDE_PLANES 0
+#endif
+#endif
+
 /* Two signed 16-bit values in one word, lo in the low half (the operand of hsnn_smlad). */
 static inline uint32_t hsnn_pack16(int32_t lo, int32_t hi)
 {

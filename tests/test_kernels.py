@@ -1,7 +1,8 @@
 """The fast forms of the action entries (issue 21) equal the reference: spike counts passed
-between layers instead of spike trains, and on DSP cores the 16-bit packed
-multiply-accumulate of the embedding layer (hsnn_smlad), here compiled in portable C on the
-host (HSNN_DSP_PORTABLE) so that every input and every trace field is compared."""
+between layers instead of spike trains; on DSP cores the 16-bit packed multiply-accumulate
+of the embedding layer (hsnn_smlad), here compiled in portable C on the host
+(HSNN_DSP_PORTABLE); and the digit planes of wide layers (HSNN_WIDE_PLANES, on Thumb-1
+cores), so that every input and every trace field is compared in each form."""
 
 import re
 import shutil
@@ -21,6 +22,8 @@ from conftest import random_integer_model
 
 ROOT = Path(__file__).resolve().parents[1]
 PORTABLE_DSP = ("-DHSNN_DSP_PORTABLE",)
+PLANES = ("-DHSNN_WIDE_PLANES=1",)  # the digit planes of wide layers, as on a Cortex-M0+
+FORMS = [(), PORTABLE_DSP, PLANES]
 
 
 def _exact(model, flags, rng, n=3000) -> Comparison:
@@ -34,7 +37,7 @@ def _exact(model, flags, rng, n=3000) -> Comparison:
 @pytest.mark.parametrize("path", ["lunarlander/snn8-T4.pt", "lunarlander/snn8-T2.pt", "lunarlander/snn8-hdc-T4.pt",
                                   "lunarlander/snn32-T4.pt", "acrobot/snn8.pt", "mountaincar/snn8-hdc.pt",
                                   "digits/snn8-hdc-T2.pt"])
-@pytest.mark.parametrize("flags", [(), PORTABLE_DSP], ids=["plain", "dsp"])
+@pytest.mark.parametrize("flags", FORMS, ids=["plain", "dsp", "planes"])
 def test_shipped_models_are_exact_in_both_forms(path, flags):
     cmp = _exact(hypersnn_codegen.load(ROOT / "examples" / path), flags, np.random.default_rng(3))
     assert cmp.samples > 4000 and cmp.mismatches == 0, cmp.fields
@@ -46,8 +49,23 @@ def test_random_models_are_exact_in_both_forms(seed):
     anywhere in their 8-bit range: the DSP path and the counts match the reference."""
     rng = np.random.default_rng(seed)
     model = random_integer_model(rng, T=int(rng.integers(1, 5)))
-    for flags in ((), PORTABLE_DSP):
+    for flags in FORMS:
         cmp = _exact(model, flags, np.random.default_rng(seed + 100), n=1500)
+        assert cmp.mismatches == 0, (flags, cmp.fields)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_wide_weights_in_digit_planes_are_exact(seed):
+    """16- and 32-bit weights, spike-input layers up to 40 wide at T up to 4: their spike sums
+    in 2-4 digit planes (HSNN_WIDE_PLANES=1) and in plain 64-bit sums equal the reference."""
+    rng = np.random.default_rng(seed)
+    bits = (16, 32)[seed % 2]
+    model = random_integer_model(rng, n_in=3, widths=[int(rng.integers(20, 41)), int(rng.integers(2, 9))],
+                                 T=int(rng.integers(2, 5)), weight_bits=bits, output="readout")
+    planes = [layer.paired.planes for layer in model.layers if getattr(layer, "paired", None) is not None]
+    assert planes and max(planes) > 1, planes
+    for flags in ((), PLANES):
+        cmp = _exact(model, flags, np.random.default_rng(seed + 200), n=1500)
         assert cmp.mismatches == 0, (flags, cmp.fields)
 
 

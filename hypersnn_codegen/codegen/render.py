@@ -162,10 +162,21 @@ def _layer_views(env: jinja2.Environment, model: Model, name: str) -> list[dict]
                     counter=counter, active_type=active_type, live_out=lives[k],
                     live_in=lives[k - 1] if k > 0 else None,
                     counts_in=k > 0 and counts[k - 1], counts_out=counts[k])
-        views.append(dict(layer.view(slot), module=env.get_template(layer.template).module,
-                          returns="int" if layer.gives == ACTION else "void"))
+        views.append(_with_variant(dict(layer.view(slot), module=env.get_template(layer.template).module,
+                                        returns="int" if layer.gives == ACTION else "void")))
         previous = slot.output
     return views
+
+
+def _with_variant(view: dict) -> dict:
+    """A layer whose view names a `variant` {"macro", "overrides"} has two forms in the
+    header, chosen by the preprocessor: the view's where the macro is nonzero, else the view
+    with the overrides (templates/c/model.h.j2 writes both, between #if and #else). The
+    second form is put under view["variant"]["view"]."""
+    variant = view.get("variant")
+    if not variant:
+        return view
+    return dict(view, variant=dict(variant, view=dict(view, **variant["overrides"], variant=None)))
 
 
 def _calls(views: list[dict], n_inputs: int) -> tuple[list[dict], list[tuple[str, str, int]]]:
@@ -219,11 +230,11 @@ def _calls(views: list[dict], n_inputs: int) -> tuple[list[dict], list[tuple[str
         params, args, work, work_args = signature_of(v, arrays, v.get("buffer"), scratch)
         trace_params, _, trace_work, _ = signature_of(v, trace_arrays, v.get("trace_buffer", v.get("buffer")),
                                                       v.get("trace_scratch", scratch))
-        calls.append(dict(v, params=params, args=args, work=work, trace_params=trace_params,
-                          trace_work=trace_work,
-                          scratch_prefix=v["prefix"] + "_scratch" if work else v["prefix"],
-                          scratch_params=params + work,
-                          scratch_args=[a if a == "obs" else f"s->{a}" for a in args + work_args]))
+        calls.append(_with_variant(dict(v, params=params, args=args, work=work, trace_params=trace_params,
+                                        trace_work=trace_work,
+                                        scratch_prefix=v["prefix"] + "_scratch" if work else v["prefix"],
+                                        scratch_params=params + work,
+                                        scratch_args=[a if a == "obs" else f"s->{a}" for a in args + work_args])))
     # widest element first: no padding between members (each offset is a multiple of every
     # later member's size), so sizeof is the sum rounded up to the widest element at most
     order = sorted(members.items(), key=lambda m: -CTYPE_BYTES[m[1][0]])
@@ -287,21 +298,45 @@ _TABLE = re.compile(r"^static const (\w+) (\w+)((?:\[\d+\])+) HSNN_FLASH", re.M)
 AVR_MAX_TABLES = 65535  # pgm_read_* (16-bit addresses) reach only the first 64 KB of flash
 
 
-def table_sizes(header: str) -> list[tuple[int, str]]:
-    """(bytes, name) of every flash table the header declares, read from the declarations."""
-    sizes = []
-    for ctype, table, dims in _TABLE.findall(header):
-        n = CTYPE_BYTES[ctype]
-        for d in re.findall(r"\d+", dims):
-            n *= int(d)
-        sizes.append((n, table))
+_BRANCH = re.compile(r"^#(if|ifdef|ifndef|else|endif)\b\s*(\w*)", re.M)
+AVR_MACROS = {"HSNN_DSP": 0, "HSNN_WIDE_PLANES": 0}  # what the runtime sets on AVR
+
+
+def table_sizes(header: str, macros: dict[str, int] | None = None) -> list[tuple[int, str]]:
+    """(bytes, name) of every flash table the header declares, read from the declarations.
+    macros: the values of `#if NAME` conditions (a layer's two forms, render._with_variant):
+    tables in the branch those values exclude are left out; any other branch counts."""
+    macros = macros or {}
+    active, stack, sizes = True, [], []
+    pos = 0
+    for m in list(_BRANCH.finditer(header)) + [None]:
+        end = m.start() if m else len(header)
+        if active:
+            for ctype, table, dims in _TABLE.findall(header, pos, end):
+                n = CTYPE_BYTES[ctype]
+                for d in re.findall(r"\d+", dims):
+                    n *= int(d)
+                sizes.append((n, table))
+        if m is None:
+            break
+        pos = m.end()
+        kind, name = m.group(1), m.group(2)
+        if kind in ("if", "ifdef", "ifndef"):
+            value = macros.get(name) if kind == "if" else None
+            stack.append((active, value))
+            active = active and value != 0
+        elif kind == "else" and stack:
+            outer, value = stack[-1]
+            active = outer and value != 1
+        elif kind == "endif" and stack:
+            active = stack.pop()[0]
     return sizes
 
 
 def avr_table_problem(header: str) -> str | None:
     """Why the header's tables cannot be built for AVR, or None: its largest table exceeds
     avr-gcc's object size limit, or the tables together exceed what pgm_read_* can address."""
-    sizes = table_sizes(header)
+    sizes = table_sizes(header, AVR_MACROS)
     if not sizes:
         return None
     n, table = max(sizes)

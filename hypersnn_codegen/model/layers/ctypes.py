@@ -13,6 +13,7 @@ CTYPE_BYTES = {"int8_t": 1, "uint8_t": 1, "int16_t": 2, "uint16_t": 2, "int32_t"
 # An accumulator's largest value as a C literal, and the suffix its proven bound needs to be
 # compared with it in a static assertion.
 ACC_MAX = {"int32_t": ("2147483647", "LL"), "int64_t": ("INT64_MAX", "ULL")}
+ACC_LIMIT = {"int32_t": 2**31 - 1, "int64_t": 2**63 - 1}  # the same, as integers
 
 
 def signed_ctype(max_abs: int) -> str:

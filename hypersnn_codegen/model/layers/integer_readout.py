@@ -9,10 +9,10 @@ import numpy as np
 
 from hypersnn_codegen.model.layers.base import ACTION, SPIKES, Layer, Slot, TraceField, WeightMatrix
 from hypersnn_codegen.model.layers.cformat import c_hex32, c_int, c_list, c_rows
-from hypersnn_codegen.model.layers.ctypes import (ACC_MAX, INT64_MAX, accumulator_ctype, ctype_bytes,
+from hypersnn_codegen.model.layers.ctypes import (ACC_LIMIT, ACC_MAX, INT64_MAX, accumulator_ctype, ctype_bytes,
                                                   index_ctype, signed_ctype)
 from hypersnn_codegen.model.layers.ops import add_ops, int_op_prefix, op_counts_of
-from hypersnn_codegen.model.layers.paired import PairedWeights, weight_sum_bound
+from hypersnn_codegen.model.layers.paired import PairedWeights, planes_variant, weight_sum_bound
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,7 +81,7 @@ class IntegerReadout(WeightMatrix, Layer):
     @property
     def paired(self) -> PairedWeights | None:
         """As SpikingLinear.paired: classes two per 32-bit addition where that is exact."""
-        return PairedWeights.of(self.weight, self.T * self.n_in)
+        return PairedWeights.of(self.weight, self.T * self.n_in, ACC_LIMIT[self.acc_ctype])
 
     @property
     def table_bytes(self) -> int:
@@ -124,6 +124,7 @@ class IntegerReadout(WeightMatrix, Layer):
                     current_bound=self.current_bound(), weight=c_rows(self.weight),
                     itype=self.initial_ctype, init=c_list([c_int(v) for v in self.initial_current]),
                     input=slot.input, live_in=slot.live_in, paired=paired, counts_in=slot.counts_in,
+                    variant=planes_variant(paired, self.acc_ctype),
                     paired_table=None if paired is None else c_rows(paired.pack(self.weight), fmt=c_hex32),
                     live_in_list=c_list(slot.live_in or []),
                     # working memory: the active input columns (the classes' paired sums are

@@ -29,56 +29,107 @@ def weight_sum_bound(weight: np.ndarray, bias: np.ndarray, input_max: int, steps
 class PairedWeights:
     """The C's layout for spike-driven accumulation two neurons per 32-bit addition.
 
-    Word [i][p] holds the weights of neurons 2p (low 16 bits) and 2p+1 (high 16 bits) for
-    input i, each plus `offset` so that it is not negative. Adding the words of n input
-    spikes sums each lane to sum(w) + offset * n <= span * n; with n <= max_terms and
-    span * max_terms <= 65535 no carry crosses a lane, so the sums are exact and each
-    current is its lane minus offset * n. Words are padded (weight 0) to a multiple of
-    `block`, the words the C keeps in registers at once."""
+    Each weight plus `offset` is not negative (u = w + offset <= span). With one plane, word
+    [i][q] holds u for neurons 2q (low 16 bits) and 2q+1 (high 16 bits) of input i. Adding
+    the words of input spikes (or the word times the input's spike count) sums each lane to
+    sum(u) <= span * n for n spikes; with n <= max_terms and span * max_terms <= 65535 no
+    carry crosses a lane, so the sums are exact and each current is its lane minus
+    offset * n.
+
+    Where span * max_terms > 65535 (wide layers, 32-bit weights) u is written in `planes`
+    digits of `bits` bits each, u = sum_p d_p 2^(bits p), and word [i][q * planes + p]
+    holds digit p of both neurons: each digit lane sums to at most (2^bits - 1) * max_terms
+    <= 65535, and the current is sum_p lane_p 2^(bits p) - offset * n. The planes of a word
+    are adjacent, so a block of words the C keeps in registers holds all planes of its
+    neurons. Words (per plane) are padded (weight 0) to a multiple of `block`."""
 
     offset: int
     span: int
     max_terms: int
     words: int
     block: int
+    planes: int = 1
+    bits: int = 16
 
     LANE_MAX: ClassVar[int] = 65535
-    BLOCK: ClassVar[int] = 4
+    BLOCK: ClassVar[int] = 4  # words in registers at once (all planes together)
+    MAX_PLANES: ClassVar[int] = 4  # a 32-bit weight span in 8-bit digits at most
 
     @classmethod
-    def of(cls, weight: np.ndarray, max_terms: int) -> "PairedWeights | None":
-        """The layout for a [n_out, n_in] weight matrix, or None where a lane could overflow."""
-        if weight.size == 0:
+    def of(cls, weight: np.ndarray, max_terms: int, acc_max: int | None = None) -> "PairedWeights | None":
+        """The layout for a [n_out, n_in] weight matrix, or None where no lane width is exact
+        or (acc_max given) where the planes' recombination, at most span * max_terms, or the
+        offset's offset * max_terms would not fit the layer's accumulator."""
+        if weight.size == 0 or max_terms < 1:
             return None
         lo, hi = int(weight.min()), int(weight.max())
         offset = max(0, -lo)
         span = max(hi, 0) + offset
-        if span * max_terms > cls.LANE_MAX:
-            return None
+        if span * max_terms <= cls.LANE_MAX:
+            planes, bits = 1, 16
+        else:
+            bits = (cls.LANE_MAX // max_terms + 1).bit_length() - 1  # largest with (2^bits - 1) n <= 65535
+            if bits < 1:
+                return None
+            planes = -(-span.bit_length() // bits)
+            if planes > cls.MAX_PLANES:
+                return None
+            if acc_max is not None and max(span, offset) * max_terms > acc_max:
+                return None
         pairs = (weight.shape[0] + 1) // 2
-        block = min(cls.BLOCK, pairs)
-        return cls(offset, span, max_terms, -(-pairs // block) * block, block)
+        block = min(max(1, cls.BLOCK // planes), pairs)
+        return cls(offset, span, max_terms, -(-pairs // block) * block, block, planes, bits)
 
     def pack(self, weight: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
-        """[n_in, words] uint32; lane k holds neuron order[k] (default: neuron k). The C puts
-        the neurons the action depends on first, so its action entries add only their words."""
+        """[n_in, words * planes] uint32; lane k holds neuron order[k] (default: neuron k).
+        The C puts the neurons the action depends on first, so its action entries add only
+        their words."""
         n_out, n_in = weight.shape
         lanes = np.zeros((n_in, 2 * self.words), dtype=np.int64)
         lanes[:, :n_out] = (weight if order is None else weight[np.asarray(order)]).T
         lanes += self.offset  # the padding lanes too: they are subtracted like any other
-        return (lanes[:, 0::2] | (lanes[:, 1::2] << 16)).astype(np.uint32)
+        if self.planes == 1:
+            return (lanes[:, 0::2] | (lanes[:, 1::2] << 16)).astype(np.uint32)
+        mask = (1 << self.bits) - 1
+        out = np.empty((n_in, self.words, self.planes), dtype=np.int64)
+        for p in range(self.planes):
+            d = (lanes >> (self.bits * p)) & mask
+            out[:, :, p] = d[:, 0::2] | (d[:, 1::2] << 16)
+        return out.reshape(n_in, self.words * self.planes).astype(np.uint32)
+
+    @property
+    def digit_max(self) -> int:
+        return self.span if self.planes == 1 else (1 << self.bits) - 1
 
     @property
     def lane_bound(self) -> int:
-        return self.span * self.max_terms
+        return self.digit_max * self.max_terms
+
+    @property
+    def row_words(self) -> int:
+        """The words of one input's row: every plane of every word."""
+        return self.words * self.planes
 
     def table_bytes(self, n_in: int) -> int:
-        return n_in * self.words * 4
+        return n_in * self.row_words * 4
 
     def words_for(self, neurons: int) -> int:
-        """The words, whole blocks, that hold the first `neurons` lanes."""
+        """The words (per plane), whole blocks, that hold the first `neurons` lanes."""
         pairs = (neurons + 1) // 2
         return -(-pairs // self.block) * self.block
+
+
+def planes_variant(paired: PairedWeights | None, acc_ctype: str) -> dict | None:
+    """With a 32-bit accumulator digit planes always pay (two neurons per multiply-add of a
+    digit word). With a 64-bit one they pay only where the wide multiply-accumulate is dear:
+    on a Cortex-M0+ (no 32 x 32 -> 64 instruction) LunarLander snn32-T4 took 188,429
+    instructions per action in int64 and 76,761 in 8-bit planes; on a Cortex-M4 (SMLAL)
+    26,146 and 31,968. So such a layer has both forms in its header, the planes where the
+    runtime sets HSNN_WIDE_PLANES (Thumb-1 cores), else its plain weights
+    (render._with_variant)."""
+    if paired is None or paired.planes == 1 or acc_ctype == "int32_t":
+        return None
+    return dict(macro="HSNN_WIDE_PLANES", overrides=dict(paired=None))
 
 
 def live_first(live: list[int] | None, n: int) -> list[int] | None:

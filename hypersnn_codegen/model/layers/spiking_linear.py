@@ -9,11 +9,12 @@ import numpy as np
 
 from hypersnn_codegen.model.layers.base import INT, SPIKES, Layer, Slot, TraceField, WeightMatrix
 from hypersnn_codegen.model.layers.cformat import c_hex32, c_int, c_list, c_rows
-from hypersnn_codegen.model.layers.ctypes import (ACC_MAX, INT64_MAX, accumulator_ctype, ctype_bytes,
+from hypersnn_codegen.model.layers.ctypes import (ACC_LIMIT, ACC_MAX, INT64_MAX, accumulator_ctype, ctype_bytes,
                                                   index_ctype, signed_ctype, unsigned_ctype)
 from hypersnn_codegen.model.layers.fire import integrate_and_fire
 from hypersnn_codegen.model.layers.ops import add_ops, int_op_prefix, op_counts_of
-from hypersnn_codegen.model.layers.paired import PairedWeights, exact_matmul, live_first, weight_sum_bound
+from hypersnn_codegen.model.layers.paired import (PairedWeights, exact_matmul, live_first, planes_variant,
+                                                  weight_sum_bound)
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,7 +151,7 @@ class SpikingLinear(WeightMatrix, Layer):
         where the lanes provably cannot overflow (8-bit weights, T * n_in spikes at most)."""
         if self.input_kind != "spikes":
             return None
-        return PairedWeights.of(self.weight, self.T * self.n_in)
+        return PairedWeights.of(self.weight, self.T * self.n_in, ACC_LIMIT[self.acc_ctype])
 
     @property
     def packed16(self) -> int | None:
@@ -245,7 +246,7 @@ class SpikingLinear(WeightMatrix, Layer):
             input=slot.input, output=slot.output, live_out=live_out,
             counts_in=slot.counts_in, counts_out=slot.counts_out,
             live_in=slot.live_in if spike_input else None,
-            paired=paired, order=order, packed16=self.packed16,
+            paired=paired, order=order, packed16=self.packed16, variant=planes_variant(paired, self.acc_ctype),
             weight16=c_rows(self.pack16(), fmt=c_hex32) if self.packed16 else None,
             paired_table=None if paired is None else c_rows(paired.pack(self.weight, order), fmt=c_hex32),
             live_words=paired.words_for(len(live_out)) if paired and live_out else None,
