@@ -7,6 +7,7 @@ cores), so that every input and every trace field is compared in each form."""
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -113,3 +114,24 @@ def test_smlad_is_used_on_dsp_cores_only(cpu, dsp, tmp_path):
                         "-o", str(obj)], check=True)
         asm = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True).stdout
         assert not re.search(r"\bsmlad\b", asm)
+
+
+def test_mcu_define_checks_and_measures_another_form():
+    """`mcu --define HSNN_NO_DSP` builds, checks and measures the plain form on a DSP core:
+    bit-exact too, more instructions than the SMLAD form, recorded as such."""
+    from hypersnn_codegen.evaluation.on_target import run_mcu
+
+    path = str(ROOT / "examples/acrobot/snn8.pt")
+    dsp = run_mcu(path, "cortex-m4f", ["trace", "edge"], random_count=0)
+    plain = run_mcu(path, "cortex-m4f", ["trace", "edge"], random_count=0, defines=["HSNN_NO_DSP"])
+    assert dsp["mismatches"] == plain["mismatches"] == 0
+    assert plain["defines"] == ["HSNN_NO_DSP"] and "defines" not in dsp
+    assert plain["firmware_sha256"] != dsp["firmware_sha256"]
+    assert plain["instructions_mean_q"] > dsp["instructions_mean_q"]
+
+
+@pytest.mark.parametrize("bad", ["X;rm", "-O0", "A=B C", "1X"])
+def test_mcu_define_refuses_anything_but_a_name_and_value(bad):
+    r = subprocess.run([sys.executable, "-m", "hypersnn_codegen", "mcu", "examples/acrobot/snn8.pt", f"--define={bad}"],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) <= 2 and "NAME or NAME=VALUE" in r.stderr

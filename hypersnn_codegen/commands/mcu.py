@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import re
 import sys
 from pathlib import Path
 
@@ -33,6 +35,10 @@ def add_parser(sub) -> None:
     mc.add_argument("--random", type=nonnegative, default=10_000, help="random inputs (default 10000)")
     mc.add_argument("--seed", type=nonnegative, default=0)
     mc.add_argument("--opt", choices=("-Os", "-O2"), default="-Os", help="optimisation level (default -Os)")
+    mc.add_argument("--define", action="append", default=[], type=c_define, metavar="NAME[=VALUE]",
+                    help="a preprocessor definition for every build, checks included (repeatable): measure "
+                         "and check another form of the header, e.g. HSNN_NO_DSP (no SMLAD on a DSP core) "
+                         "or HSNN_WIDE_PLANES=0 / =1 (wide layers' digit planes off / on)")
     add_env(mc)
     add_json(mc, "write the results as JSON", metavar="FILE")
     mc.add_argument("--keep", default=None, metavar="DIR",
@@ -40,6 +46,17 @@ def add_parser(sub) -> None:
                          "and every build's ELF, map file and compiled-in inputs")
     add_quiet(mc)
     mc.set_defaults(func=run)
+
+
+_DEFINE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(=[A-Za-z0-9_]*)?\Z")
+
+
+def c_define(text: str) -> str:
+    """--define NAME or NAME=VALUE: an identifier and an optional plain value (nothing that a
+    compiler would read as another option)."""
+    if not _DEFINE.match(text):
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME or NAME=VALUE (letters, digits, '_')")
+    return text
 
 
 def keep_directories(keep: str, runs: list[tuple[str, str]]) -> list[Path]:
@@ -89,7 +106,8 @@ def run(a) -> int:
     unit = units.pop() if len(units) == 1 else "instructions (Cortex-M) / cycles (AVR)"
     results = []
     for (path, t), keep in zip(runs, keeps):
-        r = run_mcu(path, t, inputs, opt=a.opt, random_count=a.random, seed=a.seed, progress=not a.quiet, keep=keep)
+        r = run_mcu(path, t, inputs, opt=a.opt, random_count=a.random, seed=a.seed, progress=not a.quiet, keep=keep,
+                    defines=a.define)
         if not results:  # the table's head once there is a row for it: a refusal prints only its error
             print(f"| model | target | inputs | mismatches | flash B | RAM B | stack B | {unit} (act) mean / max "
                   "| (act_q) mean / max |")

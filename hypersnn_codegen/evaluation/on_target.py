@@ -124,11 +124,12 @@ def observation_from_bits(bits: list[str]) -> np.ndarray:
 
 def run_mcu(path: str, target: str, inputs: list[str], opt: str = "-Os", random_count: int = 10_000,
             seed: int = 0, progress: bool = False, keep: Path | None = None,
-            measure: dict[str, int] = MEASURE_INPUTS) -> dict:
+            measure: dict[str, int] = MEASURE_INPUTS, defines: list[str] | tuple = ()) -> dict:
     """Check and measure one model on one target. progress: a bar on stderr over the
     firmware builds and emulator runs; keep: the directory to keep the builds in
     (Firmware's keep); measure: how many measurement inputs of each kind
-    (measurement_inputs; at least one "trace").
+    (measurement_inputs; at least one "trace"); defines: preprocessor definitions for every
+    build (another form of the header), recorded in the result.
 
     Per action, `unit` says what is counted: "instructions" on Cortex-M, "cycles" on AVR.
     For the float entry act: <unit>_per_inference is one call on the first closed-loop
@@ -145,9 +146,12 @@ def run_mcu(path: str, target: str, inputs: list[str], opt: str = "-Os", random_
     # a classifier's "trace" is the start of its test set (there is no episode to run)
     samples = classifier_data(ck, where=str(path)).x_test if is_classifier(ck["task"]) else None
     fw = firmware(model, default_name(path), target, opt, keep=keep)
+    fw.defines = tuple(defines)
     t0 = time.perf_counter()
     result = {"model": str(path), "target": target, "opt": opt, "config": ck["config"], "task": ck["task"],
               "firmware_sha256": fw.sources_digest()}
+    if defines:
+        result["defines"] = list(defines)
     obs = {kind: observations(model, kind, random_count=random_count, seed=seed, env_id=ck["task"], samples=samples)
            for kind in inputs}
     timed = measurement_inputs(model, measure, seed=seed, env_id=ck["task"], samples=samples, edge=obs.get("edge"))

@@ -102,6 +102,7 @@ class Firmware:
         (self.dir / "harness.c").write_text(harness)
         self.keep = keep
         self.kept: list[str] = []  # the builds copied to keep, by name
+        self.defines: tuple[str, ...] = ()  # NAME or NAME=VALUE for every build (mcu --define)
         if keep is not None:
             keep.mkdir(parents=True, exist_ok=True)
             sources = [p for p in self.dir.iterdir() if p.is_file()]  # the model's headers and harness.c
@@ -171,10 +172,11 @@ class Firmware:
 
     def sources_digest(self) -> str:
         """SHA-256 of everything that decides the firmware apart from its compiled-in inputs:
-        the target, the compiler flags, the model's files, the harness and (Cortex-M) the
+        the target, the compiler flags and --define's, the model's files, the harness and (Cortex-M) the
         startup and linker scripts. A stored figure is that of today's C exactly when this
         is unchanged, whatever else in the code moved."""
-        h = hashlib.sha256(repr((self.target, self.opt, WARNINGS, list(self.spec.cflags))).encode())
+        flags = (self.target, self.opt, WARNINGS, list(self.spec.cflags))
+        h = hashlib.sha256(repr(flags + ((list(self.defines),) if self.defines else ())).encode())
         files = sorted(p for p in self.dir.iterdir() if p.is_file())
         if self.runtime is not None:
             files += sorted(p for p in self.runtime.iterdir() if p.is_file())
@@ -201,7 +203,7 @@ class Firmware:
         where.mkdir(exist_ok=True)
         self._inputs(obs, where)
         elf = where / f"{mode.lower()}.elf"
-        defs = [f"-DHSNN_MODE_{mode}", *(f"-D{d}" for d in defines)]
+        defs = [f"-DHSNN_MODE_{mode}", *(f"-D{d}" for d in (*self.defines, *defines))]
         if mode == "CHECK" and self.sends_digests:
             defs.append("-DHSNN_DIGEST")
         if call:

@@ -86,6 +86,8 @@ class IntegerReadout(WeightMatrix, Layer):
     @property
     def table_bytes(self) -> int:
         paired = self.paired
+        if planes_variant(paired, self.acc_ctype) is not None:  # planes on Thumb-1 only: the plain table
+            paired = None
         weights = (paired.table_bytes(self.n_in) if paired is not None
                    else self.n_in * self.n_classes * ctype_bytes(self.weight_ctype))
         return weights + self.n_classes * ctype_bytes(self.initial_ctype)

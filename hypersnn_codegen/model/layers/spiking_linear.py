@@ -177,6 +177,8 @@ class SpikingLinear(WeightMatrix, Layer):
     def table_bytes(self) -> int:
         """The constant tables the C holds: weights, initial currents, thresholds."""
         paired = self.paired
+        if planes_variant(paired, self.acc_ctype) is not None:  # planes on Thumb-1 only: the plain table
+            paired = None
         weights = (paired.table_bytes(self.n_in) if paired is not None
                    else self.n_in * self.n_out * ctype_bytes(self.weight_ctype))
         return weights + self.n_out * ctype_bytes(self.initial_ctype) + self.n_out * ctype_bytes(self.acc_ctype)
