@@ -8,8 +8,8 @@ bit-exact on the target (the check builds get the same definitions):
 
 - Cortex-M4F, the embedding layer's SMLAD on 16-bit weight pairs (HSNN_DSP, on by
   __ARM_FEATURE_DSP) against the plain multiply-adds (--define HSNN_NO_DSP);
-- Cortex-M0+, the 8-bit digit planes of the 64-bit layers of snn32 (HSNN_WIDE_PLANES, on for
-  Thumb-1) against their plain 64-bit multiply-adds (--define HSNN_WIDE_PLANES=0).
+- Cortex-M0+, the 8-bit digit planes of the 64-bit layers of snn32 (HSNN_SPLIT_WIDE, on for
+  Thumb-1) against their plain 64-bit multiply-adds (--define HSNN_SPLIT_WIDE=0).
 
 All of it against the C before issue 21's kernels (commit BEFORE, checked out into a
 worktree under benchmarks/out/, its own `mcu` run there), which also shows the form that has
@@ -41,7 +41,7 @@ FORMS = [
     ("cortex-m4f", "HSNN_NO_DSP", "SMLAD embedding (HSNN_DSP)",
      ["lunarlander/snn8-T4", "lunarlander/snn8-T2", "lunarlander/snn8-hdc-T4", "acrobot/snn8", "acrobot/snn8-hdc",
       "mountaincar/snn8", "cartpole/snn8"]),
-    ("cortex-m0plus", "HSNN_WIDE_PLANES=0", "digit planes (HSNN_WIDE_PLANES)",
+    ("cortex-m0plus", "HSNN_SPLIT_WIDE=0", "digit planes (HSNN_SPLIT_WIDE)",
      ["lunarlander/snn32-T4", "lunarlander/snn32-T2", "lunarlander/snn32-hdc-T4", "acrobot/snn32",
       "mountaincar/snn32"]),
 ]

@@ -172,17 +172,18 @@ static inline int32_t hsnn_smlad(uint32_t a, uint32_t b, int32_t acc)
 #endif
 
 /*
- * Layers with wide weights (32-bit, or wide fan-ins) can sum their spikes two neurons per
- * 32-bit addition in 8-bit digit planes (the model header's _paired tables), or one neuron
- * per 64-bit multiply-accumulate of their plain weights. The planes win where that
- * multiply is a library call: Thumb-1 cores (Cortex-M0/M0+). Define HSNN_WIDE_PLANES to 0
- * or 1 to choose (the tests run both forms on the host).
+ * Layers with 64-bit accumulators (snn32) can do their sums in 32-bit pieces: spike input
+ * in 8-bit digit planes of the weights (the model header's _paired tables, two neurons per
+ * 32-bit multiply-add), the embedding layer with each input in 16-bit halves (two 32-bit
+ * multiply-adds per weight). Or in 64-bit multiply-adds of their plain weights. The pieces
+ * win where that multiply is a library call: Thumb-1 cores (Cortex-M0/M0+), where
+ * HSNN_SPLIT_WIDE is 1. Define it to 0 or 1 to choose (the tests run both forms on the host).
  */
-#ifndef HSNN_WIDE_PLANES
+#ifndef HSNN_SPLIT_WIDE
 #if defined(__ARM_ARCH_ISA_THUMB) && __ARM_ARCH_ISA_THUMB == 1
-#define HSNN_WIDE_PLANES 1
+#define HSNN_SPLIT_WIDE 1
 #else
-#define HSNN_WIDE_PLANES 0
+#define HSNN_SPLIT_WIDE 0
 #endif
 #endif
 

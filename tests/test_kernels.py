@@ -1,7 +1,7 @@
 """The fast forms of the action entries (issue 21) equal the reference: spike counts passed
 between layers instead of spike trains; on DSP cores the 16-bit packed multiply-accumulate
 of the embedding layer (hsnn_smlad), here compiled in portable C on the host
-(HSNN_DSP_PORTABLE); and the digit planes of wide layers (HSNN_WIDE_PLANES, on Thumb-1
+(HSNN_DSP_PORTABLE); and the digit planes of wide layers (HSNN_SPLIT_WIDE, on Thumb-1
 cores), so that every input and every trace field is compared in each form."""
 
 import re
@@ -23,7 +23,7 @@ from conftest import random_integer_model
 
 ROOT = Path(__file__).resolve().parents[1]
 PORTABLE_DSP = ("-DHSNN_DSP_PORTABLE",)
-PLANES = ("-DHSNN_WIDE_PLANES=1",)  # the digit planes of wide layers, as on a Cortex-M0+
+PLANES = ("-DHSNN_SPLIT_WIDE=1",)  # the digit planes of wide layers, as on a Cortex-M0+
 FORMS = [(), PORTABLE_DSP, PLANES]
 
 
@@ -58,7 +58,7 @@ def test_random_models_are_exact_in_both_forms(seed):
 @pytest.mark.parametrize("seed", range(8))
 def test_wide_weights_in_digit_planes_are_exact(seed):
     """16- and 32-bit weights, spike-input layers up to 40 wide at T up to 4: their spike sums
-    in 2-4 digit planes (HSNN_WIDE_PLANES=1) and in plain 64-bit sums equal the reference."""
+    in 2-4 digit planes (HSNN_SPLIT_WIDE=1) and in plain 64-bit sums equal the reference."""
     rng = np.random.default_rng(seed)
     bits = (16, 32)[seed % 2]
     model = random_integer_model(rng, n_in=3, widths=[int(rng.integers(20, 41)), int(rng.integers(2, 9))],

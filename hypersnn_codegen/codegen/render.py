@@ -299,7 +299,7 @@ AVR_MAX_TABLES = 65535  # pgm_read_* (16-bit addresses) reach only the first 64 
 
 
 _BRANCH = re.compile(r"^#(if|ifdef|ifndef|else|endif)\b\s*(\w*)", re.M)
-AVR_MACROS = {"HSNN_DSP": 0, "HSNN_WIDE_PLANES": 0}  # what the runtime sets on AVR
+AVR_MACROS = {"HSNN_DSP": 0, "HSNN_SPLIT_WIDE": 0}  # what the runtime sets on AVR
 
 
 def table_sizes(header: str, macros: dict[str, int] | None = None) -> list[tuple[int, str]]:

@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
     mc.add_argument("--define", action="append", default=[], type=c_define, metavar="NAME[=VALUE]",
                     help="a preprocessor definition for every build, checks included (repeatable): measure "
                          "and check another form of the header, e.g. HSNN_NO_DSP (no SMLAD on a DSP core) "
-                         "or HSNN_WIDE_PLANES=0 / =1 (wide layers' digit planes off / on)")
+                         "or HSNN_SPLIT_WIDE=0 / =1 (64-bit layers in 32-bit pieces off / on)")
     add_env(mc)
     add_json(mc, "write the results as JSON", metavar="FILE")
     mc.add_argument("--keep", default=None, metavar="DIR",

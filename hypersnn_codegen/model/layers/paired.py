@@ -125,11 +125,11 @@ def planes_variant(paired: PairedWeights | None, acc_ctype: str) -> dict | None:
     on a Cortex-M0+ (no 32 x 32 -> 64 instruction) LunarLander snn32-T4 took 188,429
     instructions per action in int64 and 76,761 in 8-bit planes; on a Cortex-M4 (SMLAL)
     26,146 and 31,968. So such a layer has both forms in its header, the planes where the
-    runtime sets HSNN_WIDE_PLANES (Thumb-1 cores), else its plain weights
+    runtime sets HSNN_SPLIT_WIDE (Thumb-1 cores), else its plain weights
     (render._with_variant)."""
     if paired is None or paired.planes == 1 or acc_ctype == "int32_t":
         return None
-    return dict(macro="HSNN_WIDE_PLANES", overrides=dict(paired=None))
+    return dict(macro="HSNN_SPLIT_WIDE", overrides=dict(paired=None))
 
 
 def live_first(live: list[int] | None, n: int) -> list[int] | None:

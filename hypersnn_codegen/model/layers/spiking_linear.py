@@ -165,6 +165,18 @@ class SpikingLinear(WeightMatrix, Layer):
             return None
         return (self.n_in + 1) // 2
 
+    @property
+    def split16(self) -> bool:
+        """The embedding layer of a 64-bit accumulator can take each input in 16-bit halves,
+        x = hi 2^16 + lo (lo in 0..65535), summing W hi and W lo in 32 bits and joining
+        them once per neuron: where every neuron's sum of |w| times 65535 fits 32 bits,
+        which makes both sums exact. The C does so where HSNN_SPLIT_WIDE (Thumb-1, where a
+        64-bit multiply is a library call)."""
+        if self.input_kind != "integer" or self.acc_ctype != "int64_t" or self.input_max > 2**31 - 1:
+            return False
+        per_neuron = np.abs(self.weight).astype(object).sum(axis=1)
+        return bool(per_neuron.size) and int(max(per_neuron)) * 65535 <= 2**31 - 1
+
     def pack16(self) -> np.ndarray:
         """[n_out, packed16] uint32: word [j][p] holds w[j][2p] (low half, two's complement)
         and w[j][2p + 1] (high half; 0 past the last input)."""
@@ -249,6 +261,7 @@ class SpikingLinear(WeightMatrix, Layer):
             counts_in=slot.counts_in, counts_out=slot.counts_out,
             live_in=slot.live_in if spike_input else None,
             paired=paired, order=order, packed16=self.packed16, variant=planes_variant(paired, self.acc_ctype),
+            split16=self.split16,
             weight16=c_rows(self.pack16(), fmt=c_hex32) if self.packed16 else None,
             paired_table=None if paired is None else c_rows(paired.pack(self.weight, order), fmt=c_hex32),
             live_words=paired.words_for(len(live_out)) if paired and live_out else None,
