@@ -247,8 +247,14 @@ def acceptance() -> list[str]:
 # What decides the firmware a record measured, for records made before they carried its
 # digest (firmware_sha256): the templates (the harness among them), the runtime, and the
 # code that renders them (mcu.py's compiler flags have not changed since such records).
-C_SOURCES = ("templates/c", "runtime", "hypersnn_codegen/codegen/render.py", "hypersnn_codegen/model/layers.py",
+C_SOURCES = ("templates/c", "runtime", "hypersnn_codegen/codegen/render.py", "hypersnn_codegen/model/layers",
              "hypersnn_codegen/model/reference.py")
+
+
+def c_changed_since(commit: str) -> bool:
+    """Whether the sources of the generated C changed between commit and HEAD."""
+    base = commit.removesuffix("-dirty")
+    return subprocess.run(["git", "diff", "--quiet", base, "HEAD", "--", *C_SOURCES], cwd=ROOT).returncode != 0
 
 
 @functools.cache
@@ -275,8 +281,7 @@ def measured_at(task: str, target: str) -> str:
     if all("firmware_sha256" in r for r in results):
         changed = any(r["firmware_sha256"] != firmware_digest(r["model"], target) for r in results)
     else:
-        base = commit.removesuffix("-dirty")
-        changed = subprocess.run(["git", "diff", "--quiet", base, "HEAD", "--", *C_SOURCES], cwd=ROOT).returncode != 0
+        changed = c_changed_since(commit)
     return f"{target}: {commit[:10]}" + (" (**the generated C has changed since: to be re-run**)" if changed else "")
 
 
@@ -327,6 +332,11 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
     template = (ROOT / "benchmarks" / "mcu.md.in").read_text()
     scaling = ROOT / "benchmarks" / "results" / "scaling.md"  # bench_scaling.py's table and sentences
     scaling_text = scaling.read_text().strip() if scaling.exists() else "(not measured yet: run bench_scaling.py)"
+    made = json.loads((ROOT / "benchmarks/results/scaling.json").read_text()).get("provenance", {}).get("commit") \
+        if scaling.exists() else None
+    if made and c_changed_since(made):
+        scaling_text = (f"**Measured at commit {made[:10]}; the generated C has changed since: these curves show "
+                        "the older C and are to be re-run.**\n\n" + scaling_text)
     text = (template.replace("@SCALING@", scaling_text).replace("@SUMMARY@", summary).replace("@ACCEPTANCE@", "\n".join(acceptance()))
             .replace("@TASKS@", "\n".join(sections).rstrip()).replace("@MACHINE@", machine))
     (ROOT / "docs" / "mcu.md").write_text(text)
