@@ -1,6 +1,6 @@
 """Each target-specific form of the generated C against the form without it (issue 21, item 1):
 
-    .venv/bin/python benchmarks/bench_kernels.py
+    .venv/bin/python benchmarks/bench_kernels.py [--table-only]
 
 The header of a model carries its forms, chosen by the preprocessor. Each is measured with
 and without its switch by `hypersnn-codegen mcu --define ...`, which also checks that form
@@ -8,8 +8,9 @@ bit-exact on the target (the check builds get the same definitions):
 
 - Cortex-M4F, the embedding layer's SMLAD on 16-bit weight pairs (HSNN_DSP, on by
   __ARM_FEATURE_DSP) against the plain multiply-adds (--define HSNN_NO_DSP);
-- Cortex-M0+, the 8-bit digit planes of the 64-bit layers of snn32 (HSNN_SPLIT_WIDE, on for
-  Thumb-1) against their plain 64-bit multiply-adds (--define HSNN_SPLIT_WIDE=0).
+- Cortex-M0+, the 64-bit layers of snn32 in 32-bit pieces (HSNN_SPLIT_WIDE, on for Thumb-1:
+  spike sums in 8-bit digit planes, the embedding's inputs in 16-bit halves) against their
+  plain 64-bit multiply-adds (--define HSNN_SPLIT_WIDE=0).
 
 All of it against the C before issue 21's kernels (commit BEFORE, checked out into a
 worktree under benchmarks/out/, its own `mcu` run there), which also shows the form that has
@@ -17,7 +18,7 @@ no switch: spike counts passed between layers instead of spike trains (on wherev
 
 Writes benchmarks/results/kernels.json (every run with its provenance) and
 benchmarks/results/kernels.md (the table: act_q instructions per action, mean / max over
-mcu's measurement inputs, and the saving).
+mcu's measurement inputs, and the saving). --table-only rewrites the table from the JSON.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ FORMS = [
     ("cortex-m4f", "HSNN_NO_DSP", "SMLAD embedding (HSNN_DSP)",
      ["lunarlander/snn8-T4", "lunarlander/snn8-T2", "lunarlander/snn8-hdc-T4", "acrobot/snn8", "acrobot/snn8-hdc",
       "mountaincar/snn8", "cartpole/snn8"]),
-    ("cortex-m0plus", "HSNN_SPLIT_WIDE=0", "digit planes (HSNN_SPLIT_WIDE)",
+    ("cortex-m0plus", "HSNN_SPLIT_WIDE=0", "32-bit pieces of 64-bit sums (HSNN_SPLIT_WIDE)",
      ["lunarlander/snn32-T4", "lunarlander/snn32-T2", "lunarlander/snn32-hdc-T4", "acrobot/snn32",
       "mountaincar/snn32"]),
 ]
@@ -77,18 +78,25 @@ def measure_before(model: str, target: str) -> tuple[dict, str]:
 
 def main() -> None:
     rows, runs = [], []
-    for target, switch, form, models in FORMS:
-        for model in models:
-            got = [measure_before(model, target), measure(model, target, switch), measure(model, target, None)]
-            for r, cmd in got:
-                if r["mismatches"]:
-                    sys.exit(f"{cmd}: {r['mismatches']} mismatches")
-                runs.append({"command": cmd, "result": r})
-            rows.append((form, model, target, switch, *[r for r, _ in got]))
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    record = {"runs": runs, "provenance": provenance([run["command"] for run in runs], SCRIPT,
-                                                     ("arm-none-eabi-gcc", "qemu-system-arm"))}
-    (RESULTS / "kernels.json").write_text(json.dumps(record, indent=2) + "\n")
+    if "--table-only" in sys.argv[1:]:
+        record = json.loads((RESULTS / "kernels.json").read_text())
+        stored = iter(record["runs"])  # in the order they were made: FORMS, then before / off / on
+        for target, switch, form, models in FORMS:
+            for model in models:
+                rows.append((form, model, target, switch, *[next(stored)["result"] for _ in range(3)]))
+    else:
+        for target, switch, form, models in FORMS:
+            for model in models:
+                got = [measure_before(model, target), measure(model, target, switch), measure(model, target, None)]
+                for r, cmd in got:
+                    if r["mismatches"]:
+                        sys.exit(f"{cmd}: {r['mismatches']} mismatches")
+                    runs.append({"command": cmd, "result": r})
+                rows.append((form, model, target, switch, *[r for r, _ in got]))
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        record = {"runs": runs, "provenance": provenance([run["command"] for run in runs], SCRIPT,
+                                                         ("arm-none-eabi-gcc", "qemu-system-arm"))}
+        (RESULTS / "kernels.json").write_text(json.dumps(record, indent=2) + "\n")
 
     def cell(r: dict) -> str:
         return f"{r['instructions_mean_q']:,.1f} / {r['instructions_max_q']:,}"
