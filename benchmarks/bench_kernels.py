@@ -67,13 +67,13 @@ def measure_before(model: str, target: str) -> tuple[dict, str]:
     if not tree.exists():
         subprocess.run(["git", "worktree", "add", "--detach", str(tree), BEFORE], cwd=ROOT, check=True,
                        capture_output=True)
-    out = OUT / f"{model.replace('/', '-')}-{target}-{BEFORE}.json"
-    args = ["mcu", f"examples/{model}.pt", "--target", target, "--json", str(out), "--quiet"]
+    out = f"benchmarks/out/kernels/{model.replace('/', '-')}-{target}.json"  # in the worktree
+    args = ["mcu", f"examples/{model}.pt", "--target", target, "--json", out, "--quiet"]
     r = subprocess.run([*CLI, *args], cwd=tree, capture_output=True, text=True)
     if r.returncode != 0:
         sys.exit(f"failed at {BEFORE}: {show(args)}\n{r.stderr[-3000:]}")
     print(f"[at {BEFORE}] {show(args)}", flush=True)
-    return json.loads(out.read_text())["results"][0], f"(at commit {BEFORE}) {show(args)}"
+    return json.loads((tree / out).read_text())["results"][0], show(args)
 
 
 def main() -> None:
@@ -88,10 +88,10 @@ def main() -> None:
         for target, switch, form, models in FORMS:
             for model in models:
                 got = [measure_before(model, target), measure(model, target, switch), measure(model, target, None)]
-                for r, cmd in got:
+                for (r, cmd), at in zip(got, (BEFORE, "this record's", "this record's")):
                     if r["mismatches"]:
                         sys.exit(f"{cmd}: {r['mismatches']} mismatches")
-                    runs.append({"command": cmd, "result": r})
+                    runs.append({"command": cmd, "commit": at, "result": r})
                 rows.append((form, model, target, switch, *[r for r, _ in got]))
         RESULTS.mkdir(parents=True, exist_ok=True)
         record = {"runs": runs, "provenance": provenance([run["command"] for run in runs], SCRIPT,
