@@ -226,7 +226,7 @@ def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
     import subprocess
 
     import hypersnn_codegen
-    from hypersnn_codegen.codegen.render import render, table_sizes, write_files
+    from hypersnn_codegen.codegen.render import AVR_MACROS, render, table_sizes, write_files
 
     if shutil.which("avr-gcc") is None:
         pytest.fail("avr-gcc is required (bash scripts/setup-env.sh installs it)")
@@ -241,7 +241,7 @@ def test_header_compiles_for_avr_with_tables_in_flash(opt, tmp_path):
                                f"int use(const float *o) {{ return {name}_act(o); }}\n"
                                f"int main(void) {{ static float o[{name.upper()}_N_INPUTS]; return use(o); }}\n")
         elf = d / "t.elf"
-        fits = sum(n for n, _ in table_sizes((d / f"{name}.h").read_text())) < 28_000
+        fits = sum(n for n, _ in table_sizes((d / f"{name}.h").read_text(), AVR_MACROS)) < 28_000
         if not fits:
             big.append(f"{path.parent.name}/{path.name}")
         r = subprocess.run(["avr-gcc", f"-mmcu={'atmega328p' if fits else 'atmega2560'}", "-std=c99", opt, "-Wall",

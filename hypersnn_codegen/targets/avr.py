@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hypersnn_codegen.codegen.render import AVR_MAX_TABLES, avr_table_problem
+from hypersnn_codegen.codegen.render import AVR_MACROS, AVR_MAX_TABLES, avr_table_problem
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.targets.base import ANSI, Firmware, run_tool
 
@@ -27,6 +27,7 @@ class Avr(Firmware):
     unit = "cycles"
     builds_per_measure = 2  # each measured call and its calibration build
     sends_digests = True
+    macros = AVR_MACROS
 
     def _check_header(self, header: str) -> None:
         problem = avr_table_problem(header)

@@ -84,6 +84,10 @@ class Firmware:
         for name in cls.tools:
             cls.tool(name)
 
+    # the values of the header's form macros on this family (render.table_sizes reads the
+    # tables of those forms; unknown: every form's tables count)
+    macros: dict[str, int] = {}
+
     def __init__(self, model, name: str, target: str, spec: Target, opt: str = "-Os", workdir: str | None = None,
                  keep: Path | None = None):
         """keep: a directory to copy the firmware's sources into, and every build's ELF, map
@@ -93,7 +97,7 @@ class Firmware:
         self.dir = Path(workdir or self._tmp.name)
         files = render(model, name)
         self._check_header(files[f"{name}.h"])
-        sizes = table_sizes(files[f"{name}.h"])
+        sizes = table_sizes(files[f"{name}.h"], self.macros)
         self.input_bytes = self._input_room(spec.input_bytes, sum(n for n, _ in sizes))
         self.tables = {table for _, table in sizes} | {"hsnn_inputs"}
         write_files(files, self.dir)
