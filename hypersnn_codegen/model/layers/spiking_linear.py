@@ -244,6 +244,9 @@ class SpikingLinear(WeightMatrix, Layer):
         live_out = slot.live_out
         order = live_first(live_out, self.n_out)
         paired = self.paired
+        # packing the inputs costs about what SMLAD saves on one neuron: CartPole snn8-hdc,
+        # one live neuron of 10, took 46 instead of 45 instructions (act_q, M4F) with it
+        packed16 = self.packed16 if len(live_out or range(self.n_out)) >= 4 else None
         return dict(
             kind="spiking", prefix=f"{slot.name}_l{slot.number}", index=slot.number,
             n_in=self.n_in, n_out=self.n_out, T=self.T, spike_input=spike_input,
@@ -261,13 +264,10 @@ class SpikingLinear(WeightMatrix, Layer):
             counts_in=slot.counts_in, counts_out=slot.counts_out,
             live_in=slot.live_in if spike_input else None,
             paired=paired, order=order,
-            # packing the inputs costs about what SMLAD saves on one neuron: CartPole snn8-hdc,
-            # one live neuron of 10, took 46 instead of 45 instructions (act_q, M4F) with it
-            packed16=self.packed16 if len(live_out or range(self.n_out)) >= 4 else None,
+            packed16=packed16,
             variant=planes_variant(paired, self.acc_ctype),
             split16=self.split16,
-            weight16=c_rows(self.pack16(), fmt=c_hex32) if self.packed16 and len(live_out or range(self.n_out)) >= 4
-            else None,
+            weight16=c_rows(self.pack16(), fmt=c_hex32) if packed16 else None,
             paired_table=None if paired is None else c_rows(paired.pack(self.weight, order), fmt=c_hex32),
             live_words=paired.words_for(len(live_out)) if paired and live_out else None,
             order_list=c_list(order or []), live_list=c_list(live_out or []),
