@@ -18,6 +18,7 @@ from hypersnn_codegen.backends.host_c import CompiledModel
 from hypersnn_codegen.codegen.render import render, write_files
 from hypersnn_codegen.evaluation.verify import Comparison, compare, edge_observations, random_observations
 from hypersnn_codegen.model.layers import SpikingLinear
+from hypersnn_codegen.model.layers.paired import count_lists, list_arrays
 
 from conftest import random_integer_model
 
@@ -36,7 +37,8 @@ def _exact(model, flags, rng, n=3000) -> Comparison:
 
 
 @pytest.mark.parametrize("path", ["lunarlander/snn8-T4.pt", "lunarlander/snn8-T2.pt", "lunarlander/snn8-hdc-T4.pt",
-                                  "lunarlander/snn32-T4.pt", "acrobot/snn8.pt", "mountaincar/snn8-hdc.pt",
+                                  "lunarlander/snn32-T4.pt", "lunarlander/snn32-T2.pt",
+                                  "lunarlander/snn32-hdc-T4.pt", "acrobot/snn8.pt", "mountaincar/snn8-hdc.pt",
                                   "digits/snn8-hdc-T2.pt"])
 @pytest.mark.parametrize("flags", FORMS, ids=["plain", "dsp", "planes"])
 def test_shipped_models_are_exact_in_both_forms(path, flags):
@@ -69,6 +71,46 @@ def test_wide_weights_in_digit_planes_are_exact(seed):
         cmp = _exact(model, flags, np.random.default_rng(seed + 200), n=1500)
         assert cmp.mismatches == 0, (flags, cmp.fields)
 
+
+
+@pytest.mark.parametrize("T", [2, 3, 4])
+@pytest.mark.parametrize("output", ["readout", "hdc"])
+def test_count_lists_of_wide_layers_are_exact(T, output):
+    """The planes of 64-bit layers that read spike counts sort their inputs into one list
+    per count bit (paired.count_lists), at every T that has a different layout, into both
+    output kinds: exact with HSNN_SPLIT_WIDE=1, and the plain form beside them too."""
+    rng = np.random.default_rng(10 * T + (output == "hdc"))
+    model = random_integer_model(rng, n_in=3, widths=[int(rng.integers(24, 41)), int(rng.integers(16, 33))],
+                                 T=T, weight_bits=32, output=output)
+    header = render(model, "k")["k.h"]
+    assert "n_bit1" in header.split("#ifdef HYPERSNN_ENABLE_TRACE")[0]
+    for flags in ((), PLANES):
+        cmp = _exact(model, flags, np.random.default_rng(T + 300), n=1500)
+        assert cmp.samples > 2000 and cmp.mismatches == 0, (flags, cmp.fields)
+
+
+@pytest.mark.parametrize("T", [2, 3, 4, 5, 7, 8, 15])
+def test_count_lists_add_up_every_count_and_share_arrays_only_when_disjoint(T):
+    """Horner over the lists, highest bit first, gives every count 1..T; two lists in one
+    array never hold the same input; T = 2 needs one array, T = 4 two."""
+    paired = SpikingLinear(weight=np.array([[2**31 - 1, -(2**31 - 1)]] * 2), bias=np.array([0, 0]),
+                           threshold=np.array([1, 1]), T=T, input_kind="spikes", input_max=1,
+                           weight_bits=32).paired
+    lists = count_lists(paired, "int64_t", True, T)
+    assert [l["bit"] for l in lists] == list(range(T.bit_length() - 1, -1, -1))
+    for c in range(1, T + 1):
+        total = 0
+        for l in lists:
+            total = 2 * total + (c >> l["bit"] & 1)
+        assert total == c
+    for a in range(list_arrays(lists)):
+        shared = [l["bit"] for l in lists if l["array"] == a]
+        assert len(shared) <= 2
+        if len(shared) == 2:
+            assert not any(c >> shared[0] & 1 and c >> shared[1] & 1 for c in range(1, T + 1))
+    assert {2: 1, 4: 2}.get(T, list_arrays(lists)) == list_arrays(lists)
+    assert count_lists(paired, "int64_t", False, T) is None  # spike trains: no counts
+    assert count_lists(paired, "int32_t", True, T) is None  # 32-bit sums: the multiply form
 
 def test_counts_are_passed_only_where_the_next_layer_reads_counts():
     """LunarLander snn8-hdc-T4: the embedding feeds an averaging IF layer (counts), which

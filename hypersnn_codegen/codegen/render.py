@@ -230,6 +230,10 @@ def _calls(views: list[dict], n_inputs: int) -> tuple[list[dict], list[tuple[str
         params, args, work, work_args = signature_of(v, arrays, v.get("buffer"), scratch)
         trace_params, _, trace_work, _ = signature_of(v, trace_arrays, v.get("trace_buffer", v.get("buffer")),
                                                       v.get("trace_scratch", scratch))
+        variant = v.get("variant")
+        if variant and "scratch" in variant["overrides"]:  # the second form's own locals
+            small = signature_of(v, arrays, v.get("buffer"), variant["overrides"]["scratch"])[2]
+            v = dict(v, variant=dict(variant, overrides=dict(variant["overrides"], work=small)))
         calls.append(_with_variant(dict(v, params=params, args=args, work=work, trace_params=trace_params,
                                         trace_work=trace_work,
                                         scratch_prefix=v["prefix"] + "_scratch" if work else v["prefix"],

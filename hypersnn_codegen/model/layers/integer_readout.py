@@ -12,7 +12,7 @@ from hypersnn_codegen.model.layers.cformat import c_hex32, c_int, c_list, c_rows
 from hypersnn_codegen.model.layers.ctypes import (ACC_LIMIT, ACC_MAX, INT64_MAX, accumulator_ctype, ctype_bytes,
                                                   index_ctype, signed_ctype)
 from hypersnn_codegen.model.layers.ops import add_ops, int_op_prefix, op_counts_of
-from hypersnn_codegen.model.layers.paired import PairedWeights, planes_variant, weight_sum_bound
+from hypersnn_codegen.model.layers.paired import PairedWeights, count_lists, list_arrays, planes_variant, weight_sum_bound
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,18 +120,22 @@ class IntegerReadout(WeightMatrix, Layer):
     def view(self, slot: Slot) -> dict:
         acc_max, suffix = ACC_MAX[self.acc_ctype]
         paired = self.paired
+        lists = count_lists(paired, self.acc_ctype, bool(slot.counts_in), self.T)
+        listed = self.n_in if slot.counts_in else self.T * self.n_in  # entries of the active list
         return dict(prefix=f"{slot.name}_out", n_in=self.n_in, n_classes=self.n_classes, T=self.T,
                     wtype=self.weight_ctype, acc=self.acc_ctype, acc_max=acc_max, bound_suffix=suffix,
                     counter=slot.counter, active_type=slot.active_type, in_index=index_ctype(self.n_in - 1),
                     current_bound=self.current_bound(), weight=c_rows(self.weight),
                     itype=self.initial_ctype, init=c_list([c_int(v) for v in self.initial_current]),
                     input=slot.input, live_in=slot.live_in, paired=paired, counts_in=slot.counts_in,
-                    variant=planes_variant(paired, self.acc_ctype),
+                    variant=planes_variant(paired, self.acc_ctype,
+                                           [(slot.active_type, "active", listed)] if lists else None),
+                    count_lists=lists,
                     paired_table=None if paired is None else c_rows(paired.pack(self.weight), fmt=c_hex32),
                     live_in_list=c_list(slot.live_in or []),
                     # working memory: the active input columns (the classes' paired sums are
                     # a local of its function: kept in registers, as the spike layers' blocks)
-                    scratch=[(slot.active_type, "active", self.n_in if slot.counts_in else self.T * self.n_in)],
+                    scratch=[(slot.active_type, "active", listed * list_arrays(lists))],
                     trace_scratch=[(slot.active_type, "active", self.T * self.n_in)])
 
     # NIR (codegen/formats/nir.py builds the nodes from this plain data)

@@ -119,17 +119,57 @@ class PairedWeights:
         return -(-pairs // self.block) * self.block
 
 
-def planes_variant(paired: PairedWeights | None, acc_ctype: str) -> dict | None:
+def planes_variant(paired: PairedWeights | None, acc_ctype: str, scratch: list | None = None) -> dict | None:
     """With a 32-bit accumulator digit planes always pay (two neurons per multiply-add of a
     digit word). With a 64-bit one they pay only where the wide multiply-accumulate is dear:
     on a Cortex-M0+ (no 32 x 32 -> 64 instruction) LunarLander snn32-T4 took 188,429
     instructions per action in int64 and 76,761 in 8-bit planes; on a Cortex-M4 (SMLAL)
     26,146 and 31,968. So such a layer has both forms in its header, the planes where the
     runtime sets HSNN_SPLIT_WIDE (Thumb-1 cores), else its plain weights
-    (render._with_variant)."""
+    (render._with_variant). `scratch`: the plain form's working arrays, where they are
+    smaller than the planes' (count_lists)."""
     if paired is None or paired.planes == 1 or acc_ctype == "int32_t":
         return None
-    return dict(macro="HSNN_SPLIT_WIDE", overrides=dict(paired=None))
+    overrides = dict(paired=None, count_lists=None)
+    if scratch is not None:
+        overrides["scratch"] = scratch
+    return dict(macro="HSNN_SPLIT_WIDE", overrides=overrides)
+
+
+def count_lists(paired: PairedWeights | None, acc_ctype: str, counts_in: bool, T: int) -> list[dict] | None:
+    """Where the planes of a 64-bit layer read spike counts (Thumb-1 only, planes_variant),
+    the lists the C sorts its active inputs into: one per bit k of a count 1..T, each
+    list's words added without a multiply and the sums doubled between lists, highest bit
+    first (Horner: sum c w = 2 sum_(bit 1) w + sum_(bit 0) w). Multiplying by the count kept
+    the pointer, the count and four sums live at once, more than a Thumb-1 core's eight low
+    registers: LunarLander snn32-T2 on a Cortex-M0+ took 61,646 instructions per action
+    (80,272 at most), 50,022 (62,806) with the lists, and 41,024 (48,640) with each walk
+    reading rows from a pointer to its block's column (set once per block, not recomputed
+    from the table and the block index per input).
+
+    Each list is {bit, base, back}: its entries in `active` from base, at the front, or at
+    the back of its n_in entries (back): two lists whose counts never share an input (bits
+    0 and 1 at T = 2; 1 and 2 at T = 4) share one n_in-entry array, so T = 2 needs no more
+    memory than one list, T = 4 twice as much. None where the layer has no such form."""
+    if not counts_in or planes_variant(paired, acc_ctype) is None:
+        return None
+    counts = [{c for c in range(1, T + 1) if c >> k & 1} for k in range(int(T).bit_length())]
+    arrays: list[list[int]] = []  # the bits of each array (front, then back)
+    lists = []
+    for k in reversed(range(len(counts))):
+        shared = next((a for a, ks in enumerate(arrays) if len(ks) == 1 and not counts[ks[0]] & counts[k]), None)
+        if shared is None:
+            arrays.append([k])
+            lists.append(dict(bit=k, array=len(arrays) - 1, back=False))
+        else:
+            arrays[shared].append(k)
+            lists.append(dict(bit=k, array=shared, back=True))
+    return lists
+
+
+def list_arrays(lists: list[dict] | None) -> int:
+    """The n_in-entry arrays the count lists take (1 without lists)."""
+    return 1 + max(l["array"] for l in lists) if lists else 1
 
 
 def live_first(live: list[int] | None, n: int) -> list[int] | None:

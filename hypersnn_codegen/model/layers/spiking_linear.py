@@ -13,8 +13,8 @@ from hypersnn_codegen.model.layers.ctypes import (ACC_LIMIT, ACC_MAX, INT64_MAX,
                                                   index_ctype, signed_ctype, unsigned_ctype)
 from hypersnn_codegen.model.layers.fire import integrate_and_fire
 from hypersnn_codegen.model.layers.ops import add_ops, int_op_prefix, op_counts_of
-from hypersnn_codegen.model.layers.paired import (PairedWeights, exact_matmul, live_first, planes_variant,
-                                                  weight_sum_bound)
+from hypersnn_codegen.model.layers.paired import (PairedWeights, count_lists, exact_matmul, list_arrays, live_first,
+                                                  planes_variant, weight_sum_bound)
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,6 +247,12 @@ class SpikingLinear(WeightMatrix, Layer):
         # packing the inputs costs about what SMLAD saves on one neuron: CartPole snn8-hdc,
         # one live neuron of 10, took 46 instead of 45 instructions (act_q, M4F) with it
         packed16 = self.packed16 if len(live_out or range(self.n_out)) >= 4 else None
+        lists = count_lists(paired, self.acc_ctype, bool(slot.counts_in) and spike_input, self.T)
+        # working memory beyond its output: the list of active input columns (each input once
+        # where it reads counts, in the count lists where it has them, else each spike)
+        listed = self.n_in if slot.counts_in else self.T * self.n_in
+        scratch = [(slot.active_type, "active", listed * list_arrays(lists))] if spike_input else []
+        plain = [(slot.active_type, "active", listed)] if lists else None
         return dict(
             kind="spiking", prefix=f"{slot.name}_l{slot.number}", index=slot.number,
             n_in=self.n_in, n_out=self.n_out, T=self.T, spike_input=spike_input,
@@ -265,7 +271,7 @@ class SpikingLinear(WeightMatrix, Layer):
             live_in=slot.live_in if spike_input else None,
             paired=paired, order=order,
             packed16=packed16,
-            variant=planes_variant(paired, self.acc_ctype),
+            variant=planes_variant(paired, self.acc_ctype, plain), count_lists=lists,
             split16=self.split16,
             weight16=c_rows(self.pack16(), fmt=c_hex32) if packed16 else None,
             paired_table=None if paired is None else c_rows(paired.pack(self.weight, order), fmt=c_hex32),
@@ -276,10 +282,7 @@ class SpikingLinear(WeightMatrix, Layer):
             # only those, the spikes [T * n_out] otherwise and in the trace entries
             buffer=(self.count_ctype, self.n_out) if slot.counts_out else ("uint8_t", self.T * self.n_out),
             trace_buffer=("uint8_t", self.T * self.n_out),
-            # working memory beyond its output: the list of active input columns (each input
-            # once where it reads counts, else each spike)
-            scratch=[(slot.active_type, "active", self.n_in if slot.counts_in else self.T * self.n_in)]
-            if spike_input else [],
+            scratch=scratch,
             trace_scratch=[(slot.active_type, "active", self.T * self.n_in)] if spike_input else [])
 
     # NIR (codegen/formats/nir.py builds the nodes from this plain data; model/ knows no nir)
