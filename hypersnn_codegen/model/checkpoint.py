@@ -31,7 +31,10 @@ is ever executed. Layout (format_version 1):
                     presets (or a preset with changed settings) also task_settings
                     (envs/tasks.py settings_metadata: evaluation cap, early-stop reward,
                     noise scale and levels, the input-range rule) and env_module (the module
-                    the user named in --env module:EnvId, only printed in a hint)
+                    the user named in --env module:EnvId, only printed in a hint); for a
+                    model trained under sensor noise (train --train-noise) train_noise:
+                    [{"kind": a kind of envs/noise.py, "level": 0 < level <= 1}, ...], each
+                    kind once (absent for clean training)
 
 `read` bounds the work a file can cause before anything of it is used (see its docstring
 and limits.py); `task` is an id, never "module:EnvId" (nothing read from a file imports
@@ -302,7 +305,8 @@ _METADATA_NUMBERS = ("eval_reward_mean", "eval_reward_std", "test_accuracy")
 _METADATA_COUNTS = ("eval_episodes", "eval_seed", "eval_max_steps", "test_samples")
 _METADATA_TEXT = ("data",)
 # and what commands read back: env_module (printed in the --env hint of an unregistered
-# environment, never imported) and task_settings (a non-preset task's cap and noise)
+# environment, never imported), task_settings (a non-preset task's cap and noise) and
+# train_noise (the sensor noise it was trained under, shown by evaluate and robustness)
 
 
 def _check_metadata(f: _Fields, meta: dict, n_inputs: int) -> None:
@@ -325,6 +329,33 @@ def _check_metadata(f: _Fields, meta: dict, n_inputs: int) -> None:
         f.fail("metadata.env_module", f"is {_short(meta['env_module'])}, expected a dotted Python module name")
     if "task_settings" in meta:
         _check_task_settings(f, meta["task_settings"], n_inputs)
+    if "train_noise" in meta:
+        _check_train_noise(f, meta["train_noise"])
+
+
+def _check_train_noise(f: _Fields, items) -> None:
+    """metadata.train_noise (training/noise.py TrainNoise.metadata): 1 to len(KINDS) entries
+    {"kind", "level"}, distinct kinds, levels finite in (0, 1]; evaluate and robustness
+    print it."""
+    from hypersnn_codegen.envs.noise import KINDS as NOISE_KINDS  # late: envs.noise imports Gymnasium
+
+    where = "metadata.train_noise"
+    expected = (f"expected a list of 1 to {len(NOISE_KINDS)} {{'kind': one of {', '.join(NOISE_KINDS)}, "
+                "'level': a number in (0, 1]}, each kind once")
+    if not isinstance(items, list) or not 1 <= len(items) <= len(NOISE_KINDS):
+        f.fail(where, f"is {_short(items)}, {expected}")
+    seen = set()
+    for i, item in enumerate(items):
+        if not isinstance(item, dict) or set(item) != {"kind", "level"}:
+            f.fail(f"{where}[{i}]", f"is {_short(item)}, expected {{'kind': ..., 'level': ...}}")
+        kind, level = item["kind"], item["level"]
+        if not isinstance(kind, str) or kind not in NOISE_KINDS:
+            f.fail(f"{where}[{i}].kind", f"is {_short(kind)}, expected one of {', '.join(NOISE_KINDS)}")
+        if kind in seen:
+            f.fail(f"{where}[{i}].kind", f"is {kind!r} again; each kind at most once")
+        seen.add(kind)
+        if not _finite(level) or not 0 < level <= 1:  # training/noise.py MAX_LEVEL
+            f.fail(f"{where}[{i}].level", f"is {_short(level)}, expected a finite number in (0, 1]")
 
 
 def _finite(v, low: float = -math.inf, high: float = math.inf) -> bool:
