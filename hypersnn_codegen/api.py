@@ -78,7 +78,7 @@ def _checkpoint(model, what: str) -> Path:
 def train(env: str, out: PathLike, config: str = "snn8-hdc", teacher: PathLike | None = None,
           hidden=None, input_range=None, seed: int = 0, T: int = 1, timesteps: int | None = None,
           max_steps: int | None = None, solved: float | None = None, quick: bool = False,
-          progress: bool = False, log=_quiet):
+          progress: bool = False, log=_quiet, train_noise: str | None = None):
     """`hypersnn-codegen train`: train (or, with `teacher=`, convert) a policy for `env` in
     `config`, write the checkpoint to `out` and return it loaded (see `load`).
 
@@ -86,7 +86,8 @@ def train(env: str, out: PathLike, config: str = "snn8-hdc", teacher: PathLike |
     environment: only because this call names it). teacher: a Stable-Baselines3 .zip (read
     without unpickling) or a teacher file of an earlier run (stored there if it does not
     exist yet). hidden: widths of the spiking layers, e.g. (32, 32). input_range: the
-    observation's range per input, or "auto". quick: the smoke-test budget."""
+    observation's range per input, or "auto". quick: the smoke-test budget. train_noise:
+    train under sensor noise, `--train-noise`'s spec (e.g. "gaussian:0.05,poisson:0.03")."""
     from hypersnn_codegen.envs.gym_env import resolve_env
     from hypersnn_codegen.fileio import check_file
     from hypersnn_codegen.training.train import FULL, QUICK, train as run_training
@@ -97,13 +98,21 @@ def train(env: str, out: PathLike, config: str = "snn8-hdc", teacher: PathLike |
         _whole("timesteps", timesteps, 1, MAX_STEPS)
     if max_steps is not None:
         _whole("max_steps", max_steps, 1, MAX_STEPS)
+    noise = None
+    if train_noise is not None:
+        from hypersnn_codegen.training.noise import EXAMPLE, parse
+
+        if not isinstance(train_noise, str):
+            raise HypersnnError(f"train_noise: expected a string such as {EXAMPLE!r}, not "
+                                f"{type(train_noise).__name__}")
+        noise = parse(train_noise, f"train_noise={train_noise[:40]!r}")
     env_id = resolve_env(env)
     check_file(Path(out), "out")  # before the training, not after it
     run_training(env_id, str(out), config=config, seed=seed, timesteps=timesteps, T=T,
                  teacher_path=None if teacher is None else str(teacher), progress=progress, log=log,
                  command=f"hypersnn_codegen.train(env={env!r}, config={config!r})",
                  budget=QUICK if quick else FULL, hidden=hidden, input_range=input_range,
-                 max_steps=max_steps, solved=solved)
+                 max_steps=max_steps, solved=solved, train_noise=noise)
     return load(out)
 
 

@@ -52,6 +52,11 @@ def add_parser(sub) -> None:
                    help="smoke-test budget to check the pipeline in about a minute on any task (the teacher "
                         "capped at a few thousand DQN steps, --timesteps included; a few short rounds; episodes of "
                         "at most 200 steps); its model is not for real use (metadata budget: quick)")
+    t.add_argument("--train-noise", type=train_noise_type, default=None, metavar="KIND:LEVEL,...",
+                   help="train the student, SNN and HDC stages on observations with the robustness sweep's "
+                        "sensor noise (e.g. gaussian:0.05,poisson:0.03: kinds gaussian, uniform, poisson, jitter, "
+                        "each at most once, 0 < level <= 1 times the task's noise scale) while the teacher labels "
+                        "the clean states (docs/training.md)")
     add_quiet(t, "no progress bars")
     t.set_defaults(func=run)
 
@@ -66,7 +71,7 @@ def run(a) -> int:
     train(a.env, str(out), config=a.config, seed=a.seed, timesteps=a.timesteps, T=a.T,
           teacher_path=a.teacher, progress=not a.quiet, command=command_line(a),
           budget=QUICK if a.quick else FULL, hidden=a.hidden, input_range=a.input_range,
-          max_steps=a.max_steps, solved=a.solved)
+          max_steps=a.max_steps, solved=a.solved, train_noise=a.train_noise)
     return 0
 
 
@@ -93,6 +98,18 @@ def input_range_type(text: str):
     except ValueError:
         shown = text if len(text) <= 40 else text[:40] + "..."
         raise argparse.ArgumentTypeError(f"expected auto or numbers such as 2.4,3,0.21,3, got {shown!r}") from None
+
+
+def train_noise_type(text: str):
+    """--train-noise gaussian:0.05,poisson:0.03 (training/noise.py parse; imported here, only
+    when the option is given: it imports Gymnasium)."""
+    from hypersnn_codegen.errors import HypersnnError
+    from hypersnn_codegen.training.noise import parse
+
+    try:
+        return parse(text, repr(text if len(text) <= 40 else text[:40] + "..."))
+    except HypersnnError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def reward_type(text: str) -> float:

@@ -6,13 +6,29 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from hypersnn_codegen.envs.rollout import TRAIN_SEED_BASE, VALIDATION_SEED_BASE, run_episodes
+from hypersnn_codegen.envs.rollout import (TRAIN_SEED_BASE, VALIDATION_SEED_BASE, EpisodeGroup, run_episodes,
+                                           run_groups)
 from hypersnn_codegen.envs.tasks import Task
+from hypersnn_codegen.training.noise import TrainNoise, generator
 
 
-def validate(policy, task: Task, seed: int, episodes: int) -> tuple[float, float]:
-    """(mean, std) of the reward of `policy` on the validation episodes of training seed `seed`."""
-    r, _ = run_episodes(policy, task.env_id, episodes, VALIDATION_SEED_BASE + 1000 * seed, task.eval_max_steps)
+def validate(policy, task: Task, seed: int, episodes: int, noise: TrainNoise | None = None) -> tuple[float, float]:
+    """(mean, std) of the reward of `policy` on the validation episodes of training seed `seed`.
+
+    noise (noise-aware training): the policy sees noisy observations, the same noise in every
+    validation run of the seed: each chunk of episodes draws from its own generator (seed,
+    the chunk's first episode), for every environment of the chunk at every step, so the
+    noise an episode meets does not depend on the policy (as in the robustness sweep), and
+    two rounds are compared under identical noise."""
+    first = VALIDATION_SEED_BASE + 1000 * seed
+    if noise is None:
+        r, _ = run_episodes(policy, task.env_id, episodes, first, task.eval_max_steps)
+    else:
+        def perturb(start):
+            rng = generator(seed, "validate", start)
+            return lambda obs: noise.apply(obs, rng, task.noise_scale)
+
+        (r,), _ = run_groups(policy, task.env_id, [EpisodeGroup(episodes, first, perturb)], task.eval_max_steps)
     return float(r.mean()), float(r.std())
 
 

@@ -265,7 +265,7 @@ def int8_metadata(source: dict, model: Model, stage: dict, command: str, started
     configurations: the reward on the test episodes (TEST_EPISODES from seed TEST_SEED at the
     task's evaluation cap), the stages (the source's, then the int8 stage), the versions and
     the command; and the source model (its file's sha256 when it came from a file, the digest
-    of its float parameters always, its recorded reward)."""
+    of its float parameters always, its recorded reward); and the source's train_noise, if any."""
     task = checkpoint_task(source)
     rewards, _ = run_episodes(model.act_batch, task.env_id, TEST_EPISODES, TEST_SEED, task.eval_max_steps)
     meta = source.get("metadata", {})
@@ -279,6 +279,8 @@ def int8_metadata(source: dict, model: Model, stage: dict, command: str, started
                    "eval_reward_mean": meta.get("eval_reward_mean"), "budget": meta.get("budget")},
         "quantization": {k: stage[k] for k in ("per_channel", "calibration_episodes", "calibration_seed")},
         "stages": [*meta.get("stages", []), stage], "versions": versions(), "command": command,
+        # the sensor noise the mlp-fp32 model was trained under (train --train-noise) is the int8 model's too
+        **({"train_noise": meta["train_noise"]} if "train_noise" in meta else {}),
     }
 
 

@@ -16,6 +16,8 @@ Stages (docs/training.md gives the measurements behind the choice):
 4. hdc      Class hypervectors by Algorithm 3 from the SNN's query vectors on visited
             states, grouped by the teacher's action; fine-tuning through the HDC decision;
             position pruning. hdc.py.
+With `train_noise` (noise-aware training, noise.py) stages 2-4 see the states, and the
+student acts, through noisy sensors; the teacher labels the clean states.
 Stages 2-4 are pipeline.py's, shared with classifier training; this module is the control
 entry: the teacher, the DAgger source of labelled states, the test episodes and the
 checkpoint's metadata. Every stage is evaluated on validation seeds; the best round of each
@@ -45,6 +47,7 @@ from hypersnn_codegen.training.budget import FULL, QUICK, Budget, budget_name, c
 from hypersnn_codegen.training.convert import input_scale
 from hypersnn_codegen.training.episodes import collect, validate
 from hypersnn_codegen.training.hdc import PRUNE_TOLERANCE
+from hypersnn_codegen.training.noise import TrainNoise, generator, parse
 from hypersnn_codegen.training.pipeline import RewardScore, Source, run_stages, single_thread
 from hypersnn_codegen.training.progress import log as default_log
 from hypersnn_codegen.training.provenance import versions
@@ -78,25 +81,48 @@ class DaggerData:
 
 
 def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng: np.random.Generator,
-                  budget: Budget, n_actions: int) -> Source:
+                  budget: Budget, n_actions: int, noise: TrainNoise | None = None) -> Source:
     """The pipeline's labelled states for control: the DAgger aggregate, labelled by the
-    teacher, grown after each round by the student's own episodes."""
+    teacher, grown after each round by the student's own episodes.
+
+    noise (noise-aware training): the inputs of the fit data and of the labelled states get
+    fresh noise at every call (the targets and weights stay the teacher's on the clean
+    states), the student acts on noisy observations while the clean states it visits are
+    stored, and validation runs under noise (episodes.validate); task.noise_scale scales it."""
+    if noise is None:
+        def labelled():
+            obs = np.concatenate(data.obs)
+            return obs, teacher.act(obs), data.tensors(teacher)[2].numpy()
+
+        return Source(fit_data=lambda: data.tensors(teacher), labelled=labelled,
+                      validate=lambda policy: validate(policy, task, seed, budget.validation),
+                      solved=task.solved_reward, n_classes=n_actions, score=RewardScore(), how="distilled",
+                      grow=lambda policy: data.add(collect(policy, task, rng, budget.collect, epsilon=0.05)))
+
+    fit_rng, collect_rng = generator(seed, "fit"), generator(seed, "collect")
+
+    def fit_data():
+        obs, target, weight = data.tensors(teacher)
+        return torch.as_tensor(noise.apply(obs.numpy(), fit_rng, task.noise_scale)), target, weight
 
     def labelled():
-        obs = np.concatenate(data.obs)
-        return obs, teacher.act(obs), data.tensors(teacher)[2].numpy()
+        obs, target, weight = fit_data()
+        return obs.numpy(), target.numpy(), weight.numpy()
 
-    return Source(fit_data=lambda: data.tensors(teacher), labelled=labelled,
-                  validate=lambda policy: validate(policy, task, seed, budget.validation),
-                  solved=task.solved_reward, n_classes=n_actions, score=RewardScore(), how="distilled",
-                  grow=lambda policy: data.add(collect(policy, task, rng, budget.collect, epsilon=0.05)))
+    def grow(policy):
+        data.add(collect(noise.wrap(policy, collect_rng, task.noise_scale), task, rng, budget.collect, epsilon=0.05))
+
+    return Source(fit_data=fit_data, labelled=labelled,
+                  validate=lambda policy: validate(policy, task, seed, budget.validation, noise),
+                  solved=task.solved_reward, n_classes=n_actions, score=RewardScore(),
+                  how=f"distilled under sensor noise {noise.text}", grow=grow)
 
 
 def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timesteps: int | None = None,
           T: int = 1, teacher_path: str | None = None, progress: bool = True, log=default_log,
           command: str = "", budget: Budget = FULL, hidden: Sequence[int] | None = None,
           input_range: Sequence[float] | str | None = None, max_steps: int | None = None,
-          solved: float | None = None) -> dict:
+          solved: float | None = None, train_noise: TrainNoise | str | None = None) -> dict:
     """Run the stages of `config` and write the checkpoint to `out`; returns the checkpoint.
 
     config: a configuration of configs.py: the float one (teacher -> float ReLU student),
@@ -109,7 +135,11 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
     max_steps (the evaluation cap), solved (the early-stop reward): envs/tasks.py task_for.
     A run whose settings are not a preset's records them in the metadata (task_settings,
     env_module) for the commands after training.
+    train_noise: noise-aware training (noise.py; a spec such as "gaussian:0.05" or its
+    TrainNoise), recorded as metadata.train_noise; None trains on clean observations.
     """
+    if isinstance(train_noise, str):
+        train_noise = parse(train_noise)
     typed, env_id = env_id, resolve_env(env_id)
     module = env_module(typed)  # only recorded, as a hint for later commands
     task = task_for(env_id, hidden=hidden, input_range=input_range, max_steps=max_steps, solved=solved)
@@ -133,6 +163,10 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         log(f"quick: a smoke test (teacher {timesteps} steps, {budget.student_rounds} student round(s), "
             f"{budget.validation} validation episodes, episodes capped at {task.eval_max_steps} steps): "
             "the model only shows that the pipeline runs; it is not a policy to deploy")
+    if train_noise is not None:
+        log(f"train noise: {train_noise.text} (x the task's noise scale; the student, snn and hdc stages fit on "
+            "noisy inputs, the student acts and is validated on noisy observations, the teacher labels the "
+            "clean states)")
     t0 = time.time()
     with single_thread():
         torch.manual_seed(seed)
@@ -159,7 +193,7 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         scale = input_scale(np.asarray(task.input_range), trained.bits)
         spread = np.concatenate(data.obs).std(axis=0)
         net.input_gain.copy_(torch.as_tensor(1.0 / np.maximum(spread, 1e-6), dtype=torch.float32))
-        source = dagger_source(teacher, data, task, seed, rng, budget, n_act)
+        source = dagger_source(teacher, data, task, seed, rng, budget, n_act, train_noise)
         work = control_work(budget)
         if math.isinf(task.solved_reward):
             # no solved reward to measure the HDC pruning tolerance by: 1 % of the teacher's
@@ -186,6 +220,8 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         }
         if not preset:
             metadata.update(task_meta)
+        if train_noise is not None:
+            metadata["train_noise"] = train_noise.metadata()
         ck = checkpoint_dict(net, task, scale, T, trained, hdc, metadata)
         if cfg.quantizes:
             ck = int8_checkpoint(ck, final, metadata)
