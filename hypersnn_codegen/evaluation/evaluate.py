@@ -6,6 +6,9 @@ The episodes are fixed by (task, seed, episodes, step cap): episode k starts fro
 The default cap is the paper's for the task (tasks.py), not Gymnasium's. A classifier
 (task "classify:NAME") is scored on every sample of its data source's test set, which
 training never saw (the source is in the checkpoint's metadata, or given with --data).
+Every result says what the model was trained on: `train_noise`, the checkpoint's record of
+the sensor noise of `train --train-noise` (None: clean), and the table's "trained with"
+column ("clean" or the spec).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from hypersnn_codegen.envs.rollout import run_episodes
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.fileio import write_file
 from hypersnn_codegen.model.checkpoint import build_model, read
+from hypersnn_codegen.training.noise import recorded, trained_with
 
 
 def evaluate_classifier(path: str, ck: dict, policy, backend: str, data: str | None = None) -> dict:
@@ -36,7 +40,13 @@ def evaluate_classifier(path: str, ck: dict, policy, backend: str, data: str | N
     return {"model": str(path), "task": ck["task"], "config": ck["config"], "T": ck["T"],
             "backend": backend, "data": ds.source, "dataset": ds.description, "samples": int(len(ds.y_test)),
             "accuracy": acc, "class_names": list(ds.class_names), "confusion": confusion.tolist(),
-            "wall_time_s": round(wall, 2)}
+            "wall_time_s": round(wall, 2), "train_noise": _train_noise(ck)}
+
+
+def _train_noise(ck: dict) -> list[dict] | None:
+    """metadata.train_noise in its canonical order (None: trained clean)."""
+    noise = recorded(ck["metadata"])
+    return None if noise is None else noise.metadata()
 
 
 def confusion_text(result: dict) -> str:
@@ -113,19 +123,20 @@ def evaluate_model(path: str, episodes: int = 100, seed: int = 0, max_steps: int
             "backend": backend, "episodes": episodes, "seed": seed, "max_steps": cap,
             "reward_mean": float(rewards.mean()), "reward_std": float(rewards.std()),
             "reward_min": float(rewards.min()), "reward_max": float(rewards.max()),
-            "steps": int(steps), "wall_time_s": round(wall, 2),
+            "steps": int(steps), "wall_time_s": round(wall, 2), "train_noise": _train_noise(ck),
             "rewards": [float(r) for r in rewards]}
 
 
 def table(results: list[dict]) -> str:
     """One row per model; a classifier's row gives its test samples and accuracy in the
-    episodes and reward columns."""
-    head = ["model", "task", "config", "T", "backend", "episodes", "cap", "reward (mean +- std)"]
+    episodes and reward columns. "trained with": "clean", or the sensor noise of train
+    --train-noise."""
+    head = ["model", "task", "config", "T", "trained with", "backend", "episodes", "cap", "reward (mean +- std)"]
     if any("accuracy" in r for r in results):
-        head[5:] = ["episodes / samples", "cap", "reward (mean +- std) / accuracy"]
-    rows = [[r["model"], r["task"], r["config"], str(r["T"]), r["backend"], str(r["samples"]), "-",
+        head[6:] = ["episodes / samples", "cap", "reward (mean +- std) / accuracy"]
+    rows = [[r["model"], r["task"], r["config"], str(r["T"]), trained_with(r), r["backend"], str(r["samples"]), "-",
              f"{r['accuracy']:.2f}%"] if "accuracy" in r else
-            [r["model"], r["task"], r["config"], str(r["T"]), r["backend"], str(r["episodes"]),
+            [r["model"], r["task"], r["config"], str(r["T"]), trained_with(r), r["backend"], str(r["episodes"]),
              str(r["max_steps"]), f"{r['reward_mean']:.2f} +- {r['reward_std']:.2f}"] for r in results]
     widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
     line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"  # noqa: E731

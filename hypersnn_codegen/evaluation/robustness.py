@@ -6,6 +6,12 @@ live episode (rollout.run_groups). Episode k of every cell starts from reset(see
 the initial states `evaluate` uses, so the level-0 cells reproduce `evaluate`'s reward;
 the noise of a cell depends only on (S, kind, level), so every model and both backends
 see the same noise, and the reference and the C (bit-exact) give identical rewards.
+
+A model trained under sensor noise (`train --train-noise`, its metadata.train_noise) is
+labelled so in the tables and plot legends (" [noise-trained gaussian:0.05]") and its cells
+and summary row record `train_noise`; a model trained clean gets neither, so its outputs
+are what they were before noise-aware training existed (and older results files, which have
+no such field, read as clean).
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.fileio import write_file, write_set
 from hypersnn_codegen.limits import MAX_LEVELS, MAX_RESULTS_BYTES
 from hypersnn_codegen.model.checkpoint import build_model, read
+from hypersnn_codegen.training.noise import recorded, trained_with
 
 SCHEMA = "hypersnn-codegen/robustness/1"
 
@@ -92,16 +99,24 @@ def _label(config: str) -> str:
     return CONFIGS[config].label if config in CONFIGS else config
 
 
+def noise_suffix(record: dict) -> str:
+    """" [noise-trained gaussian:0.05]" for a checkpoint's metadata or a result that records
+    train_noise; "" for a model trained clean."""
+    noise = recorded(record)
+    return "" if noise is None else f" [noise-trained {noise.text}]"
+
+
 def model_label(ck: dict) -> str:
     name = _label(ck["config"])
-    return f"{name} (T = {ck['T']})" if _spiking(ck["config"]) else name
+    label = f"{name} (T = {ck['T']})" if _spiking(ck["config"]) else name
+    return label + noise_suffix(ck.get("metadata", {}))
 
 
 def line_label(cell: dict) -> str:
     """A plot line's legend: the model's file name, then its configuration and T, so two
-    models of one configuration are told apart."""
+    models of one configuration are told apart; the noise it was trained under, if any."""
     t = f", T = {cell['T']}" if _spiking(cell["config"]) else ""
-    return f"{Path(cell['model']).name} ({_label(cell['config'])}{t})"
+    return f"{Path(cell['model']).name} ({_label(cell['config'])}{t})" + noise_suffix(cell)
 
 
 def _run_job(job: dict, progress_queue=None) -> list[dict]:
@@ -113,6 +128,8 @@ def _run_job(job: dict, progress_queue=None) -> list[dict]:
     model = build_model(ck)
     policy = batch_policy(model, job["backend"], default_name(path))
     scale = np.asarray(job["scale"], dtype=np.float64)
+    noise = recorded(ck["metadata"])
+    trained = {} if noise is None else {"train_noise": noise.metadata()}  # absent for clean training
 
     def perturb_for(kind, level):
         def at_chunk(start):
@@ -131,7 +148,7 @@ def _run_job(job: dict, progress_queue=None) -> list[dict]:
                     "label": model_label(ck), "noise": kind, "level": level,
                     "reward_mean": float(r.mean()), "reward_std": float(r.std()),
                     "reward_min": float(r.min()), "reward_max": float(r.max()),
-                    "rewards": [float(x) for x in r]})
+                    "rewards": [float(x) for x in r], **trained})
     return {"cells": out, "run_time_s": wall, "steps": steps, "model": str(path)}
 
 
@@ -235,16 +252,21 @@ def sweep(paths: list[str], kinds: list[str], levels: list[float] | None = None,
 
 def summary(result: dict) -> list[dict]:
     """Per model: mean reward over every (noise, level) cell, and relative to the task's
-    mlp-fp32 model in the same sweep ((ours - mlp) / |mlp|), overall and per noise kind."""
+    mlp-fp32 model in the same sweep ((ours - mlp) / |mlp|), overall and per noise kind (a
+    clean-trained mlp-fp32 model where the sweep has one and a noise-trained one)."""
     by_model: dict[str, list[dict]] = {}
     for r in result["results"]:
         by_model.setdefault(r["model"], []).append(r)
     rows = []
     for path, rs in by_model.items():
         task, config = rs[0]["task"], rs[0]["config"]
-        base = next((p for p, b in by_model.items() if b[0]["task"] == task and _is_baseline(b[0]["config"])), None)
+        # the task's baseline: a clean-trained one if the sweep has one (the paper's), else any
+        bases = [p for p, b in by_model.items() if b[0]["task"] == task and _is_baseline(b[0]["config"])]
+        base = next((p for p in bases if "train_noise" not in by_model[p][0]), bases[0] if bases else None)
         row = {"model": path, "task": task, "config": config, "label": rs[0]["label"],
                "mean_reward": float(np.mean([r["reward_mean"] for r in rs])), "by_noise": {}}
+        if "train_noise" in rs[0]:
+            row["train_noise"] = rs[0]["train_noise"]
         for kind in dict.fromkeys(r["noise"] for r in rs):
             mine = [r["reward_mean"] for r in rs if r["noise"] == kind]
             entry = {"mean_reward": float(np.mean(mine))}
@@ -270,14 +292,18 @@ def _relative(ours: float, base: float) -> float:
 
 
 def csv_text(result: dict) -> str:
+    """One row per cell; a sweep with a noise-trained model adds a last column train_noise
+    ("clean" or the spec), a sweep of clean models has the columns it always had."""
+    noisy = any("train_noise" in r for r in result["results"])
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["model", "task", "config", "T", "noise", "level", "episodes", "reward_mean", "reward_std",
-                "reward_min", "reward_max"])
+                "reward_min", "reward_max", *(["train_noise"] if noisy else [])])
     for r in result["results"]:
+        trained = [trained_with(r)] if noisy else []
         w.writerow([r["model"], r["task"], r["config"], r["T"], r["noise"], repr(r["level"]), len(r["rewards"]),
                     f"{r['reward_mean']:.6f}", f"{r['reward_std']:.6f}", f"{r['reward_min']:.6f}",
-                    f"{r['reward_max']:.6f}"])
+                    f"{r['reward_max']:.6f}", *trained])
     return buf.getvalue()
 
 
@@ -307,7 +333,9 @@ def figures(result: dict, command: str = "") -> dict[str, bytes]:
                 s = np.array([r["reward_std"] for r in mr])
                 lo = np.maximum(y - s, [r["reward_min"] for r in mr])  # the band never leaves the
                 hi = np.minimum(y + s, [r["reward_max"] for r in mr])  # rewards actually seen
-                style = dict(linestyle="--", color="black") if _is_baseline(mr[0]["config"]) else {}
+                style = {}
+                if _is_baseline(mr[0]["config"]):  # a noise-trained baseline keeps a colour of its own
+                    style = dict(linestyle="--", **({} if "train_noise" in mr[0] else {"color": "black"}))
                 (line,) = ax.plot(x, y, marker="o", markersize=3, label=line_label(mr[0]), **style)
                 ax.fill_between(x, lo, hi, alpha=0.12, color=line.get_color())
             ax.set_xlabel(f"noise level k ({kind})")
@@ -379,7 +407,8 @@ def summary_table(result: dict) -> str:
     for r in rows:
         per = [f"{100 * r['by_noise'][k]['vs_baseline']:+.1f}%" if "vs_baseline" in r["by_noise"].get(k, {})
                else "-" for k in kinds]
-        lines.append(f"| {r['task']} | {r['model']} | {r['mean_reward']:.2f} | " + " | ".join(per) + " | "
+        lines.append(f"| {r['task']} | {r['model']}{noise_suffix(r)} | {r['mean_reward']:.2f} | "
+                     + " | ".join(per) + " | "
                      + (f"{100 * r['vs_baseline']:+.1f}% | {100 * r['vs_baseline_mean_over_noise']:+.1f}%"
                         if "vs_baseline" in r else "- | -") + " |")
     return "\n".join(lines)
