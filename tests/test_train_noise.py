@@ -53,13 +53,13 @@ def test_canonical_text():
     ("pink:0.05", "noise 'pink'"),
     ("Gaussian:0.05", "noise 'Gaussian'"),
     ("gaussian:0.05,gaussian:0.1", "gaussian given twice"),
-    ("gaussian:0", "0 < level <= 1"),
-    ("gaussian:-0.1", "0 < level <= 1"),
-    ("gaussian:1.5", "0 < level <= 1"),
-    ("gaussian:nan", "0 < level <= 1"),
-    ("gaussian:inf", "0 < level <= 1"),
-    ("gaussian:high", "0 < level <= 1"),
-    ("gaussian:0.05:1", "0 < level <= 1"),
+    ("gaussian:0", "0 < level <= 10"),
+    ("gaussian:-0.1", "0 < level <= 10"),
+    ("gaussian:10.5", "0 < level <= 10"),
+    ("gaussian:nan", "0 < level <= 10"),
+    ("gaussian:inf", "0 < level <= 10"),
+    ("gaussian:high", "0 < level <= 10"),
+    ("gaussian:0.05:1", "0 < level <= 10"),
 ])
 def test_spec_refused(text, needle):
     with pytest.raises(HypersnnError, match="--train-noise") as e:
@@ -71,12 +71,12 @@ def test_cli_refuses_a_bad_spec_in_one_line(tmp_path):
     r = run_cli("train", "--env", "CartPole-v1", "--out", tmp_path / "m.pt", "--train-noise", "gaussian:5")
     assert r.returncode == 2
     lines = [line for line in r.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "--train-noise" in lines[0] and "0 < level <= 1" in lines[0], r.stderr
+    assert len(lines) == 1 and "--train-noise gaussian:5: above 0.09" in lines[0], r.stderr
     assert not (tmp_path / "m.pt").exists()
 
 
 def test_api_refuses_a_bad_spec(tmp_path):
-    for bad, needle in ((0.05, "expected a string"), ("uniform:2", "train_noise='uniform:2'")):
+    for bad, needle in ((0.05, "expected a string"), ("uniform:12", "train_noise='uniform:12'")):
         with pytest.raises(HypersnnError, match=needle):
             hs.train(env="CartPole-v1", out=tmp_path / "m.pt", quick=True, train_noise=bad)
     assert not (tmp_path / "m.pt").exists()
@@ -337,3 +337,18 @@ def test_commands_refuse_a_hostile_record_in_one_line(command, tmp_path):
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert "'metadata.train_noise[1].kind'" in lines[0] and "at most once" in lines[0]
     assert not (tmp_path / "rb").exists()
+
+
+def test_levels_are_bounded_by_the_tasks_own_sweep():
+    """A level is in the task's noise units: Acrobot trains at its relative k = 5, CartPole
+    refuses 0.5 (its sweep goes to 0.09 for gaussian, 0.11 for uniform)."""
+    from hypersnn_codegen.envs.tasks import TASKS
+    from hypersnn_codegen.training.noise import check_task
+
+    acrobot, cartpole = TASKS["Acrobot-v1"], TASKS["CartPole-v1"]
+    check_task(parse("gaussian:5,jitter:9"), "Acrobot-v1", acrobot.noise_levels)
+    check_task(parse("uniform:0.11,gaussian:0.09"), "CartPole-v1", cartpole.noise_levels)
+    with pytest.raises(HypersnnError, match="gaussian:0.5: above 0.09"):
+        check_task(parse("gaussian:0.5"), "CartPole-v1", cartpole.noise_levels)
+    with pytest.raises(HypersnnError, match="jitter:9.5: above 9"):
+        check_task(parse("jitter:9.5"), "Acrobot-v1", acrobot.noise_levels)

@@ -31,6 +31,11 @@ import numpy as np
 from hypersnn_codegen.errors import HypersnnError
 
 KINDS = ("gaussian", "uniform", "poisson", "jitter")
+# The largest noise level anything here accepts from a user or a file (--train-noise, a
+# checkpoint's train_noise). Levels are in a task's noise units (level x each input's noise
+# scale), and Acrobot's relative levels go to 9 (docs/robustness.md); training also refuses a
+# level above the largest its task's robustness sweep uses (training/noise.py check_task).
+MAX_LEVEL = 10.0
 LABELS = {"gaussian": "Gaussian noise (GN)", "uniform": "Uniform noise (UN)", "poisson": "Poisson noise (PN)",
           "jitter": "Clock jitter noise (CJN)"}
 

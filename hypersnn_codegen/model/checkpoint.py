@@ -33,7 +33,7 @@ is ever executed. Layout (format_version 1):
                     noise scale and levels, the input-range rule) and env_module (the module
                     the user named in --env module:EnvId, only printed in a hint); for a
                     model trained under sensor noise (train --train-noise) train_noise:
-                    [{"kind": a kind of envs/noise.py, "level": 0 < level <= 1}, ...], each
+                    [{"kind": a kind of envs/noise.py, "level": 0 < level <= 10}, ...], each
                     kind once (absent for clean training)
 
 `read` bounds the work a file can cause before anything of it is used (see its docstring
@@ -335,13 +335,14 @@ def _check_metadata(f: _Fields, meta: dict, n_inputs: int) -> None:
 
 def _check_train_noise(f: _Fields, items) -> None:
     """metadata.train_noise (training/noise.py TrainNoise.metadata): 1 to len(KINDS) entries
-    {"kind", "level"}, distinct kinds, levels finite in (0, 1]; evaluate and robustness
+    {"kind", "level"}, distinct kinds, levels finite in (0, 10]; evaluate and robustness
     print it."""
     from hypersnn_codegen.envs.noise import KINDS as NOISE_KINDS  # late: envs.noise imports Gymnasium
+    from hypersnn_codegen.envs.noise import MAX_LEVEL as NOISE_MAX_LEVEL
 
     where = "metadata.train_noise"
     expected = (f"expected a list of 1 to {len(NOISE_KINDS)} {{'kind': one of {', '.join(NOISE_KINDS)}, "
-                "'level': a number in (0, 1]}, each kind once")
+                f"'level': a number in (0, {NOISE_MAX_LEVEL:g}]}}, each kind once")
     if not isinstance(items, list) or not 1 <= len(items) <= len(NOISE_KINDS):
         f.fail(where, f"is {_short(items)}, {expected}")
     seen = set()
@@ -354,8 +355,9 @@ def _check_train_noise(f: _Fields, items) -> None:
         if kind in seen:
             f.fail(f"{where}[{i}].kind", f"is {kind!r} again; each kind at most once")
         seen.add(kind)
-        if not _finite(level) or not 0 < level <= 1:  # training/noise.py MAX_LEVEL
-            f.fail(f"{where}[{i}].level", f"is {_short(level)}, expected a finite number in (0, 1]")
+        if not _finite(level) or not 0 < level <= NOISE_MAX_LEVEL:
+            f.fail(f"{where}[{i}].level",
+                   f"is {_short(level)}, expected a finite number in (0, {NOISE_MAX_LEVEL:g}]")
 
 
 def _finite(v, low: float = -math.inf, high: float = math.inf) -> bool:

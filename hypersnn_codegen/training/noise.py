@@ -3,7 +3,8 @@ of envs/noise.py (the definitions the robustness sweeps use) added to what the s
 SNN stage and the HDC stage see, while the DQN teacher labels the clean state.
 
 A spec is `KIND:LEVEL` items, comma separated: each kind of envs.noise.KINDS at most once,
-each level a finite number with 0 < level <= 1. Noise of level k on input i is k times
+each level a finite number with 0 < level <= envs.noise.MAX_LEVEL and at most the largest
+its task's robustness sweep uses (check_task). Noise of level k on input i is k times
 the task's noise scale s_i (`Task.noise_scale`: 1 for every input of CartPole, MountainCar
 and LunarLander; Acrobot's relative 0.1, 0.4, 0.9; an input's range for any other task).
 Every noisy state gets one of the listed kinds, drawn uniformly per state, at its level.
@@ -27,15 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hypersnn_codegen.envs.noise import KINDS, add_noise, sample
+from hypersnn_codegen.envs.noise import KINDS, MAX_LEVEL, add_noise, sample
 from hypersnn_codegen.errors import HypersnnError
 
-# The upper bound of a level. A level is a multiple of each input's noise scale, which is
-# the input's whole range for a task that is not a preset and 1 (in the observation's own
-# units) for most presets: at level 1 the noise is already as large as the signal (CartPole's
-# pole angle spans +-0.21), so a larger level trains on states that say nothing of the true
-# one, and is far more likely a slip (5 for 0.05) than a wish.
-MAX_LEVEL = 1.0
 
 # The generators of noise-aware training: np.random.default_rng([seed, PURPOSE, stream, ...]),
 # PURPOSE a constant of its own so that no other generator of a run (the training seed's,
@@ -86,6 +81,19 @@ def generator(seed: int, stream: str, *more: int) -> np.random.Generator:
     (`more`: e.g. the first episode of a validation chunk)."""
     return np.random.default_rng([int(seed), PURPOSE, STREAMS[stream], *map(int, more)])
 
+
+
+def check_task(noise: "TrainNoise", env_id: str, noise_levels: dict) -> None:
+    """Refuse a training level above the largest level the task's robustness sweep uses for
+    that kind (Task.noise_levels): a level is in the task's noise units (CartPole 0.01 k,
+    Acrobot's relative k = 1..9), and one far above what the policy is judged at is more
+    likely a slip of units (5 for 0.05) than a wish."""
+    for kind, level in noise.items:
+        top = max(noise_levels.get(kind) or [0.0])
+        if level > top:
+            raise HypersnnError(f"--train-noise {kind}:{level:g}: above {top:g}, the largest {kind} level of "
+                                f"{env_id}'s robustness sweep (levels are in the task's noise units; "
+                                "docs/training.md)")
 
 def parse(text: str, what: str | None = None) -> TrainNoise:
     """A spec `KIND:LEVEL[,KIND:LEVEL...]` as a TrainNoise; anything else is a one-line

@@ -47,7 +47,7 @@ from hypersnn_codegen.training.budget import FULL, QUICK, Budget, budget_name, c
 from hypersnn_codegen.training.convert import input_scale
 from hypersnn_codegen.training.episodes import collect, validate
 from hypersnn_codegen.training.hdc import PRUNE_TOLERANCE
-from hypersnn_codegen.training.noise import TrainNoise, generator, parse
+from hypersnn_codegen.training.noise import TrainNoise, check_task, generator, parse
 from hypersnn_codegen.training.pipeline import RewardScore, Source, run_stages, single_thread
 from hypersnn_codegen.training.progress import log as default_log
 from hypersnn_codegen.training.provenance import versions
@@ -164,6 +164,7 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
             f"{budget.validation} validation episodes, episodes capped at {task.eval_max_steps} steps): "
             "the model only shows that the pipeline runs; it is not a policy to deploy")
     if train_noise is not None:
+        check_task(train_noise, env_id, task.noise_levels)
         log(f"train noise: {train_noise.text} (x the task's noise scale; the student, snn and hdc stages fit on "
             "noisy inputs, the student acts and is validated on noisy observations, the teacher labels the "
             "clean states)")
