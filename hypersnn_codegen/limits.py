@@ -30,6 +30,10 @@ MAX_LOOKAHEAD = 64  # mpc --steps: look-ahead steps of Algorithm 4 (the paper's 
 # task's step cap each)
 MAX_CALIBRATION_EPISODES = 10_000
 MAX_RESULTS_BYTES = 64 << 20  # a previous robustness results.json, read for its plot names
+# sweep GRID.toml: the grid file, and its cells (commands), counted from the axis lengths
+# before the grid is expanded (a few lines of TOML could otherwise ask for billions)
+MAX_GRID_BYTES = 1 << 20
+MAX_SWEEP_CELLS = 10_000
 
 
 def parameter_count(widths: list[int] | tuple[int, ...]) -> int:

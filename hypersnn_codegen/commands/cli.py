@@ -14,7 +14,7 @@ import os
 import sys
 
 from hypersnn_codegen import __version__
-from hypersnn_codegen.commands import (evaluate, export, mcu, mpc, quantize, report, robustness, train,
+from hypersnn_codegen.commands import (evaluate, export, mcu, mpc, quantize, report, robustness, sweep, train,
                                        train_classifier, verify)
 from hypersnn_codegen.commands.options import Parser
 from hypersnn_codegen.errors import HypersnnError
@@ -22,7 +22,7 @@ from hypersnn_codegen.errors import HypersnnError
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: stdout's reader went away (not 1, which means a mismatch)
 
 # the subcommands in the order --help lists them: each module has add_parser(sub) and run(args)
-COMMANDS = (train, train_classifier, quantize, export, evaluate, verify, report, robustness, mpc, mcu)
+COMMANDS = (train, train_classifier, quantize, export, evaluate, verify, report, robustness, mpc, mcu, sweep)
 
 
 def build_parser() -> Parser:
