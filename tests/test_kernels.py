@@ -177,3 +177,27 @@ def test_mcu_define_refuses_anything_but_a_name_and_value(bad):
     r = subprocess.run([sys.executable, "-m", "hypersnn_codegen", "mcu", "examples/acrobot/snn8.pt", f"--define={bad}"],
                        cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) <= 2 and "NAME or NAME=VALUE" in r.stderr
+
+
+def test_paired_tables_stay_within_their_bound():
+    """A layer whose pairs or planes would exceed PairedWeights.MAX_TABLE_BYTES keeps its
+    plain weights (two 256-wide 8-bit layers at T = 2: 256 KiB of planes did not fit the
+    Cortex-M0+ board's flash), and the exact C still matches the reference there."""
+    from hypersnn_codegen.model.layers.paired import PairedWeights
+
+    rng = np.random.default_rng(7)
+
+    def layer(n_in, n_out, T, bits):
+        q = 2 ** (bits - 1) - 1
+        return SpikingLinear(weight=rng.integers(-q, q + 1, (n_out, n_in)), bias=rng.integers(-q, q + 1, n_out),
+                             threshold=rng.integers(1, 100, n_out), T=T, input_kind="spikes", input_max=1,
+                             weight_bits=bits)
+
+    wide = layer(256, 256, 2, 8)
+    assert wide.paired is None
+    kept = layer(64, 64, 4, 32).paired  # LunarLander snn32's hidden layer: 4 planes, exactly the bound
+    assert kept is not None and kept.table_bytes(64) == PairedWeights.MAX_TABLE_BYTES
+    model = random_integer_model(rng, n_in=3, widths=[8, 256, 256], T=2, output="readout")
+    assert [getattr(l, "paired", None) is None for l in model.layers[2:4]] == [False, True]
+    cmp = _exact(model, (), np.random.default_rng(8), n=300)
+    assert cmp.mismatches == 0, cmp.fields

@@ -54,12 +54,20 @@ class PairedWeights:
     LANE_MAX: ClassVar[int] = 65535
     BLOCK: ClassVar[int] = 4  # words in registers at once (all planes together)
     MAX_PLANES: ClassVar[int] = 4  # a 32-bit weight span in 8-bit digits at most
+    # The largest paired table a layer gets; beyond it the layer keeps its plain weights.
+    # The pairs take 2 bytes per weight, the planes 4-16 (8-bit weights: 1 plain), which
+    # pays in speed but not where the table no longer fits a small part's flash: two
+    # 256-wide 8-bit layers at T = 2 needed 256 KiB of planes (64 KiB plain), more than the
+    # Cortex-M0+ board's flash. 32 KiB holds every shipped model's (LunarLander snn32's
+    # 64 x 64 layer in 4 planes: 32 KiB).
+    MAX_TABLE_BYTES: ClassVar[int] = 32 * 1024
 
     @classmethod
     def of(cls, weight: np.ndarray, max_terms: int, acc_max: int | None = None) -> "PairedWeights | None":
-        """The layout for a [n_out, n_in] weight matrix, or None where no lane width is exact
-        or (acc_max given) where the planes' recombination, at most span * max_terms, or the
-        offset's offset * max_terms would not fit the layer's accumulator."""
+        """The layout for a [n_out, n_in] weight matrix, or None where no lane width is exact,
+        where its table would exceed MAX_TABLE_BYTES, or (acc_max given) where the planes'
+        recombination, at most span * max_terms, or the offset's offset * max_terms would not
+        fit the layer's accumulator."""
         if weight.size == 0 or max_terms < 1:
             return None
         lo, hi = int(weight.min()), int(weight.max())
@@ -78,7 +86,8 @@ class PairedWeights:
                 return None
         pairs = (weight.shape[0] + 1) // 2
         block = min(max(1, cls.BLOCK // planes), pairs)
-        return cls(offset, span, max_terms, -(-pairs // block) * block, block, planes, bits)
+        paired = cls(offset, span, max_terms, -(-pairs // block) * block, block, planes, bits)
+        return paired if paired.table_bytes(weight.shape[1]) <= cls.MAX_TABLE_BYTES else None
 
     def pack(self, weight: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
         """[n_in, words * planes] uint32; lane k holds neuron order[k] (default: neuron k).
