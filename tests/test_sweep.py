@@ -258,37 +258,45 @@ def test_ray_run_killed_and_resumed_equals_hand_run_and_local_processes(tmp_path
     assert before and in_flight and len(before) < len(plan.cells)
     assert "(Ray)" in (tmp_path / "killed.log").read_text()
 
-    # resumed (on Ray again): the finished cells are kept as they were
-    p = subprocess.Popen([sys.executable, "-m", "hypersnn_codegen", "sweep", str(grid_file), "--out", str(ray_dir),
-                          "--quiet"], start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, env=_env())
-    out, err = p.communicate(timeout=600)
-    assert p.returncode == 0, err
-    _no_processes_left(p.pid)
-    assert f"{len(before)} finished before" in out
+    # resumed on Ray, while the same grid runs in local processes and each cell's
+    # command.txt (the resumed run's, once that cell is done) runs by hand, one by one in
+    # dependency order, into a fresh directory: the three side by side, on both cores
+    logs = {name: open(tmp_path / f"{name}.log", "w+") for name in ("resumed", "local")}
+    resumed = subprocess.Popen([sys.executable, "-m", "hypersnn_codegen", "sweep", str(grid_file), "--out",
+                                str(ray_dir), "--quiet"], start_new_session=True, stdout=logs["resumed"],
+                               stderr=subprocess.STDOUT, env=_env())
+    local = subprocess.Popen([sys.executable, "-m", "hypersnn_codegen", "sweep", str(grid_file), "--out",
+                              str(local_dir), "--local", "--jobs", "1", "--quiet"], stdout=logs["local"],
+                             stderr=subprocess.STDOUT, env=_env())
+    try:
+        records = {}
+        for cell in plan.cells:
+            while not (ray_dir / "cells" / cell.id / "done.json").exists():
+                assert resumed.poll() is None, f"the resumed sweep ended before {cell.id}"
+                time.sleep(0.2)
+            d = hand_dir / "cells" / cell.id
+            d.mkdir(parents=True)
+            command = (ray_dir / "cells" / cell.id / "command.txt").read_text()
+            r = subprocess.run(command, shell=True, cwd=d, capture_output=True, text=True, env=_env())
+            assert r.returncode == 0, (command, r.stderr)
+            records[cell.id] = {"status": "ok", "exit_status": 0}
+        hand_summary = summary(plan, str(hand_dir), records)
+        assert resumed.wait(timeout=600) == 0 and local.wait(timeout=600) == 0
+    finally:
+        for child in (resumed, local):
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+        text = {name: (f.seek(0), f.read())[1] for name, f in logs.items()}
+        for f in logs.values():
+            f.close()
+    _no_processes_left(resumed.pid)
+    assert f"{len(before)} finished before" in text["resumed"], text["resumed"]
     after = _done(ray_dir)
     assert set(after) == {c.id for c in plan.cells}
     assert {k: after[k] for k in before} == before  # not rerun: same mtime, same bytes
     ray_summary = json.loads((ray_dir / "summary.json").read_text())
     assert ray_summary["timing"]["executor"] == "ray" and (ray_dir / "summary.md").exists()
-
-    # the same grid in local processes, while each cell's command.txt runs by hand, one by
-    # one in dependency order, into a fresh directory
-    local = subprocess.Popen([sys.executable, "-m", "hypersnn_codegen", "sweep", str(grid_file), "--out",
-                              str(local_dir), "--local", "--jobs", "1", "--quiet"],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
-    records = {}
-    for cell in plan.cells:
-        d = hand_dir / "cells" / cell.id
-        d.mkdir(parents=True)
-        command = (ray_dir / "cells" / cell.id / "command.txt").read_text()
-        r = subprocess.run(command, shell=True, cwd=d, capture_output=True, text=True, env=_env())
-        (d / "stderr.txt").write_text(r.stderr)
-        assert r.returncode == 0, (command, r.stderr)
-        records[cell.id] = {"status": "ok", "exit_status": 0}
-    hand_summary = summary(plan, str(hand_dir), records)
-    out, err = local.communicate(timeout=600)
-    assert local.returncode == 0, err
     local_summary = json.loads((local_dir / "summary.json").read_text())
 
     assert compared(ray_summary) == json.loads(json.dumps(compared(hand_summary))) == compared(local_summary)
