@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from shipped import HEADLINE_STEMS, TASK_DIRS, models_of  # noqa: E402
+import robustness_trained  # noqa: E402
 
 # The paper's claim for each task, in its words (its Control problem analysis, one
 # subsection per task), and the models it is about.
@@ -262,6 +263,7 @@ def write_docs(machine: str | None = None, write: bool = True) -> dict[Path, str
                  "(mean over noise kinds) | at least as robust |", "|---|---|---|---|---|---|", *headline]))
             .replace("@TASKS@", "\n".join(sections).rstrip())
             .replace("@CLAIMS@", "\n".join(claims).rstrip())
+            .replace("@TRAINED@", robustness_trained.section())
             .replace("@MPC@", "\n".join(mpc).rstrip())
             .replace("@TIMING@", "\n".join(timing))
             .replace("@MACHINE@", machine))

@@ -23,6 +23,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import energy_report  # noqa: E402
 import reproduce_results  # noqa: E402
 import robustness_report  # noqa: E402
+import robustness_trained  # noqa: E402
 from provenance import FIELDS, stamp  # noqa: E402
 from shipped import CLASSIFIER_DIRS, TASK_DIRS, models_of  # noqa: E402
 
@@ -165,6 +166,26 @@ def test_robustness_pages_are_what_the_script_makes_of_the_stored_sweeps():
     for path, text in robustness_report.write_docs(machine=machine, write=False).items():
         assert text == path.read_text(), f"{path.relative_to(ROOT)} is stale: benchmarks/robustness_report.py --docs-only"
 
+
+
+def test_trained_robustness_verdicts_follow_the_seed_intervals():
+    """benchmarks/robustness_trained.py: better only when the 95% interval of the per-seed
+    difference to the equally trained MLP lies above 0, worse below, else a tie; the clean
+    and the noise-aware MLP are separate baselines."""
+    def model(config, noise, seed, reward):
+        return {"config": config, "train_noise": noise, "seed": seed, "reward": {"gaussian": {"0": reward, "0.1": reward}}}
+
+    record = {"task": "CartPole-v1", "models": [
+        *(model("mlp-fp32", "", s, 100.0 + s) for s in range(3)),
+        *(model("snn8-hdc", "", s, 120.0 + s + 0.5 * (s == 1)) for s in range(3)),  # +20 every seed: better
+        *(model("mlp-fp32", "gaussian:0.05", s, 300.0) for s in range(3)),
+        *(model("snn8-hdc", "gaussian:0.05", s, 300.0 + (-40, 50, -5)[s]) for s in range(3))]}  # spread: a tie
+    clean = robustness_trained.compare(record, "snn8-hdc", "", "gaussian")
+    assert clean["verdict"] == "better" and abs(clean["mean"] - 20.1667) < 1e-3 and clean["seeds"] == 3
+    noisy = robustness_trained.compare(record, "snn8-hdc", "gaussian:0.05", None)
+    assert noisy["verdict"] == "tie" and abs(noisy["mean"] - 5 / 3) < 1e-9
+    worse = dict(record, models=[dict(m, reward={"gaussian": {"0": -m["reward"]["gaussian"]["0"]}}) for m in record["models"]])
+    assert robustness_trained.compare(worse, "snn8-hdc", "", "gaussian")["verdict"] == "worse"
 
 def test_results_pages_are_what_the_script_makes_of_the_records():
     doc = (ROOT / "docs" / "results.md").read_text()
