@@ -193,10 +193,10 @@ def test_paired_tables_stay_within_their_bound():
                              threshold=rng.integers(1, 100, n_out), T=T, input_kind="spikes", input_max=1,
                              weight_bits=bits)
 
-    wide = layer(256, 256, 2, 8)
+    wide = layer(256, 256, 2, 8)  # 2 planes: 256 KiB
     assert wide.paired is None
-    kept = layer(64, 64, 4, 32).paired  # LunarLander snn32's hidden layer: 4 planes, exactly the bound
-    assert kept is not None and kept.table_bytes(64) == PairedWeights.MAX_TABLE_BYTES
+    kept = layer(256, 256, 1, 8).paired  # one plane: 128 KiB, exactly the bound
+    assert kept is not None and kept.table_bytes(256) == PairedWeights.MAX_TABLE_BYTES
     model = random_integer_model(rng, n_in=3, widths=[8, 256, 256], T=2, output="readout")
     assert [getattr(l, "paired", None) is None for l in model.layers[2:4]] == [False, True]
     cmp = _exact(model, (), np.random.default_rng(8), n=300)

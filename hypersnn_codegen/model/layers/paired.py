@@ -56,11 +56,12 @@ class PairedWeights:
     MAX_PLANES: ClassVar[int] = 4  # a 32-bit weight span in 8-bit digits at most
     # The largest paired table a layer gets; beyond it the layer keeps its plain weights.
     # The pairs take 2 bytes per weight, the planes 4-16 (8-bit weights: 1 plain), which
-    # pays in speed but not where the table no longer fits a small part's flash: two
-    # 256-wide 8-bit layers at T = 2 needed 256 KiB of planes (64 KiB plain), more than the
-    # Cortex-M0+ board's flash. 32 KiB holds every shipped model's (LunarLander snn32's
-    # 64 x 64 layer in 4 planes: 32 KiB).
-    MAX_TABLE_BYTES: ClassVar[int] = 32 * 1024
+    # pays in speed but not where the table no longer fits a part's flash: two 256-wide
+    # 8-bit layers at T = 2 needed 256 KiB of planes (64 KiB plain), more than the
+    # Cortex-M0+ board's flash, while the same layers' 128 KiB of pairs at T = 1 fit. At
+    # 32 KiB those pairs went plain too, and the model took 196,089 instructions per
+    # action on the M0+ instead of 90,808. Every shipped model's tables are within 32 KiB.
+    MAX_TABLE_BYTES: ClassVar[int] = 128 * 1024
 
     @classmethod
     def of(cls, weight: np.ndarray, max_terms: int, acc_max: int | None = None) -> "PairedWeights | None":
