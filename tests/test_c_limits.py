@@ -81,12 +81,17 @@ def _wide_model(kind: str, width: int, rng) -> IntegerModel:
 
 @pytest.mark.parametrize("width", [65536, 65537])
 @pytest.mark.parametrize("kind", ["readout", "hdc", "paired"])
-def test_wide_layers_index_every_neuron(kind, width, gcc):
+def test_wide_layers_index_every_neuron(kind, width, gcc, monkeypatch):
     """65,536 neurons (largest index 65,535) still fit uint16_t; one more and every index
     table and the active spike list widen to uint32_t; the loop counters are int32_t (past
     32,767) in both. With 65,537 the C's trace, act and act_q equal the reference (with
     uint16_t indices, neuron 65,536 + k was read as k). (65,536 is only rendered: its
-    uint16_t tables are what every header had; a compile costs ~10 s at this size.)"""
+    uint16_t tables are what every header had; a compile costs ~10 s at this size.) The
+    paired layer's table of 32,769 words per input is just above PairedWeights'
+    MAX_TABLE_BYTES, which is lifted here: the indices of its lane order are under test."""
+    from hypersnn_codegen.model.layers.paired import PairedWeights
+
+    monkeypatch.setattr(PairedWeights, "MAX_TABLE_BYTES", 1 << 20)
     rng = np.random.default_rng(width)
     model = _wide_model(kind, width, rng)
     header = render(model, "wide")["wide.h"]
