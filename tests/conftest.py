@@ -93,3 +93,20 @@ def run_cli(*args, cwd=None):
 
     return subprocess.run([sys.executable, "-m", "hypersnn_codegen", *map(str, args)],
                           capture_output=True, text=True, cwd=cwd)
+
+
+def checkpoint_values(obj, prefix=""):
+    """Every tensor and scalar of a checkpoint, by dotted path, except measured times and
+    the command line (for comparing two trainings)."""
+    out = {}
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if "wall_time" in str(k) or str(k) in ("seconds", "command"):
+                continue
+            out.update(checkpoint_values(v, f"{prefix}{k}."))
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            out.update(checkpoint_values(v, f"{prefix}{i}."))
+    else:
+        out[prefix.rstrip(".")] = obj
+    return out

@@ -7,6 +7,7 @@ import torch
 import hypersnn_codegen
 from hypersnn_codegen.model.checkpoint import validate
 from hypersnn_codegen.codegen.render import render
+from conftest import checkpoint_values
 
 
 def _short_run(path, seed=3):
@@ -36,27 +37,11 @@ def test_short_train_run_writes_a_valid_checkpoint(short_run):
         assert layer["weight"].abs().max() <= 127
 
 
-def _tensors(obj, prefix=""):
-    """Every tensor and scalar of a checkpoint, by dotted path, except measured times."""
-    out = {}
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            if "wall_time" in str(k) or str(k) in ("seconds", "command"):
-                continue
-            out.update(_tensors(v, f"{prefix}{k}."))
-    elif isinstance(obj, (list, tuple)):
-        for i, v in enumerate(obj):
-            out.update(_tensors(v, f"{prefix}{i}."))
-    else:
-        out[prefix.rstrip(".")] = obj
-    return out
-
-
 def test_same_seed_same_checkpoint(short_run, tmp_path):
     """A second short run with the same seed on CPU: every tensor bit for bit, every
     recorded number the same (only wall times differ), and so the same exported C."""
     paths = [short_run, _short_run(tmp_path / "again.pt")]
-    a, b = (_tensors(torch.load(p, weights_only=True)) for p in paths)
+    a, b = (checkpoint_values(torch.load(p, weights_only=True)) for p in paths)
     assert a.keys() == b.keys()
     for k in a:
         if isinstance(a[k], torch.Tensor):
@@ -106,7 +91,7 @@ def test_quick_runs_with_one_seed_give_the_identical_checkpoint(config, tmp_path
     paths = [tmp_path / f"{n}.pt" for n in "ab"]
     for p in paths:
         train("CartPole-v1", str(p), config=config, seed=3, progress=False, log=lambda *_: None, budget=QUICK)
-    a, b = (_tensors(torch.load(p, weights_only=True)) for p in paths)
+    a, b = (checkpoint_values(torch.load(p, weights_only=True)) for p in paths)
     assert a.keys() == b.keys() and a["config"] == config
     for k in a:
         if isinstance(a[k], torch.Tensor):

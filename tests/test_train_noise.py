@@ -12,7 +12,7 @@ import pytest
 import torch
 
 import hypersnn_codegen as hs
-from conftest import ROOT, run_cli
+from conftest import ROOT, checkpoint_values, run_cli
 from hypersnn_codegen.envs.tasks import task_for
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.training import noise as train_noise
@@ -191,23 +191,9 @@ def test_validation_sees_the_same_noise_in_every_run():
 
 # ---------------------------------------------------------------------------- whole runs
 
-def _flat(obj, prefix=""):
-    """Every tensor and value of a checkpoint by dotted path, but measured times and the command."""
-    out = {}
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            if "wall_time" not in str(k) and k != "command":
-                out.update(_flat(v, f"{prefix}{k}."))
-    elif isinstance(obj, (list, tuple)):
-        for i, v in enumerate(obj):
-            out.update(_flat(v, f"{prefix}{i}."))
-    else:
-        out[prefix.rstrip(".")] = obj
-    return out
-
 
 def _same(a: dict, b: dict, ignore=()) -> bool:
-    fa, fb = _flat(a), _flat(b)
+    fa, fb = checkpoint_values(a), checkpoint_values(b)
     for k in ignore:
         fa.pop(k, None), fb.pop(k, None)
     return fa.keys() == fb.keys() and all(
