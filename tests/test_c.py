@@ -202,13 +202,13 @@ def test_action_entries_skip_neurons_that_cannot_reach_the_action(example_model_
     assert "pole_l0_live[1]" in header
 
 
-@pytest.mark.parametrize("fan_in,planes", [(64, 1), (65, 2)])
-def test_paired_accumulation_at_its_lane_bound(fan_in, planes, gcc):
+@pytest.mark.parametrize("fan_in,flush", [(64, 0), (65, 64)])
+def test_paired_accumulation_at_its_lane_bound(fan_in, flush, gcc):
     """Spike layers add two neurons' weights per 32-bit addition where T * n_in spikes of
     the widest weight span cannot carry across the 16-bit lanes (254 * 4 * 64 = 65024 <=
     65535): extreme weights with every input spiking at every step reach that sum and stay
-    exact. One input more (260 spikes, 66040) and the generator writes the weights in two
-    planes of 7-bit digits (127 * 260 = 33020 per lane), exact too."""
+    exact. One input more (260 spikes, 66040) and the C empties the lanes into 32-bit sums
+    every 64 inputs (each input adds at most 4 * 254), exact too."""
     from dataclasses import replace
 
     from hypersnn_codegen.model.layers import SpikingLinear
@@ -224,8 +224,8 @@ def test_paired_accumulation_at_its_lane_bound(fan_in, planes, gcc):
     second = SpikingLinear(weight=w, bias=second.bias, threshold=second.threshold, T=4, input_kind="spikes",
                            input_max=1, weight_bits=8)
     model = type(model)(model.quantizer, [first, second], model.output, model.info)
-    assert second.paired.planes == planes
-    assert second.paired.lane_bound == (254 * 4 * 64 if planes == 1 else 127 * 4 * 65)
+    assert second.paired.planes == 1 and second.paired.flush == flush
+    assert second.paired.lane_bound == 254 * 4 * 64
     assert "_l1_paired[" in render(model, "lanes")["lanes.h"]
     compiled = CompiledModel(model, f"lanes{fan_in}")
     cmp = Comparison()

@@ -5,6 +5,7 @@ of the embedding layer (hsnn_smlad), here compiled in portable C on the host
 cores), so that every input and every trace field is compared in each form."""
 
 import re
+from dataclasses import replace
 import shutil
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from hypersnn_codegen.backends.host_c import CompiledModel
 from hypersnn_codegen.codegen.render import render, write_files
 from hypersnn_codegen.evaluation.verify import Comparison, compare, edge_observations, random_observations
 from hypersnn_codegen.model.layers import SpikingLinear
+from hypersnn_codegen.model.reference import IntegerModel
 from hypersnn_codegen.model.layers.paired import count_lists, list_arrays
 
 from conftest import random_integer_model
@@ -193,11 +195,55 @@ def test_paired_tables_stay_within_their_bound():
                              threshold=rng.integers(1, 100, n_out), T=T, input_kind="spikes", input_max=1,
                              weight_bits=bits)
 
-    wide = layer(256, 256, 2, 8)  # 2 planes: 256 KiB
+    wide = layer(300, 256, 2, 16)  # 16-bit weights: 4 planes, 600 KiB
     assert wide.paired is None
     kept = layer(256, 256, 1, 8).paired  # one plane: 128 KiB, exactly the bound
     assert kept is not None and kept.table_bytes(256) == PairedWeights.MAX_TABLE_BYTES
-    model = random_integer_model(rng, n_in=3, widths=[8, 256, 256], T=2, output="readout")
+    assert layer(257, 256, 1, 8).paired is None
+    model = random_integer_model(rng, n_in=3, widths=[8, 300, 256], T=2, weight_bits=16, output="readout")
     assert [getattr(l, "paired", None) is None for l in model.layers[2:4]] == [False, True]
     cmp = _exact(model, (), np.random.default_rng(8), n=300)
     assert cmp.mismatches == 0, cmp.fields
+
+
+def _saturated(T: int, output: str, wide: int):
+    """A model whose 250 first-layer neurons spike at every step (bias far above any input's
+    pull, threshold 1) into a `wide` layer whose even neurons have the largest weight from
+    every input (-128 once, so the offset is 128): each of their lanes gains T * span per
+    input, the most it can. Their thresholds make them spike at every step, and a lane that
+    lost a carry would not; the odd neurons never spike. Readout: class 0 weighs the even
+    neurons by the largest weight, class 1 is a bias of 1, so class 0 wins only while the
+    even neurons spike and its lane lost no carry."""
+    rng = np.random.default_rng(40 + T)
+    base = random_integer_model(rng, n_in=3, widths=[250, wide], n_classes=3, T=T, output=output)
+    emb, layer = base.hidden
+    emb = replace(emb, weight=rng.integers(-1, 2, emb.weight.shape), bias=np.full(emb.n_out, 10_000),
+                  threshold=np.ones(emb.n_out, dtype=np.int64))
+    w = np.zeros(layer.weight.shape, dtype=np.int64)
+    w[0::2] = 127
+    w[-1, -1] = -128  # an odd neuron
+    current = layer.T * w.sum(axis=1)  # every input spiking at every step
+    layer = replace(layer, weight=w, bias=np.zeros(layer.n_out, dtype=np.int64),
+                    threshold=np.maximum(1, current // T))
+    out = base.output
+    if output == "readout":
+        w = np.zeros(out.weight.shape, dtype=np.int64)
+        w[0, 0::2], w[2] = 127, -128
+        out = replace(out, weight=w, bias=np.array([0, 1, 0]))
+    return IntegerModel(base.quantizer, [emb, layer], out, base.info)
+
+
+@pytest.mark.parametrize("T,output,wide", [(2, "readout", 256), (4, "readout", 256), (4, "hdc", 200), (3, "readout", 100)])
+def test_flushed_lanes_of_wide_layers_are_exact_at_their_bound(T, output, wide):
+    """Wide 8-bit layers at T > 1, where a 16-bit lane would overflow, empty their lanes into
+    32-bit sums every `flush` inputs (PairedWeights.flush), one word per neuron pair: digit
+    planes of two 256-wide layers exceeded the table bound, so they kept plain weights and the
+    spiking model grew faster than the int8 MLP (issue 21). Here every lane reaches its bound
+    exactly at each flush: one input more per flush would carry into its neighbour (tried)."""
+    model = _saturated(T, output, wide)
+    paired = [l.paired for l in model.layers[2:] if getattr(l, "paired", None) is not None]
+    assert len(paired) == 1 + (output == "readout") and all(p.planes == 1 and p.flush for p in paired), paired
+    assert all(p.span * p.entry_max * (p.flush + 1) > 65535 >= p.lane_bound for p in paired)
+    for flags in FORMS:
+        cmp = _exact(model, flags, np.random.default_rng(T + 500), n=300)
+        assert cmp.samples > 400 and cmp.mismatches == 0, (flags, cmp.fields)

@@ -81,7 +81,7 @@ class IntegerReadout(WeightMatrix, Layer):
     @property
     def paired(self) -> PairedWeights | None:
         """As SpikingLinear.paired: classes two per 32-bit addition where that is exact."""
-        return PairedWeights.of(self.weight, self.T * self.n_in, ACC_LIMIT[self.acc_ctype])
+        return PairedWeights.of(self.weight, self.T * self.n_in, ACC_LIMIT[self.acc_ctype], self.T)
 
     @property
     def table_bytes(self) -> int:

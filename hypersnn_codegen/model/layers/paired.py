@@ -41,7 +41,14 @@ class PairedWeights:
     holds digit p of both neurons: each digit lane sums to at most (2^bits - 1) * max_terms
     <= 65535, and the current is sum_p lane_p 2^(bits p) - offset * n. The planes of a word
     are adjacent, so a block of words the C keeps in registers holds all planes of its
-    neurons. Words (per plane) are padded (weight 0) to a multiple of `block`."""
+    neurons. Words (per plane) are padded (weight 0) to a multiple of `block`.
+
+    Where one plane overflows but one input's share does not (8-bit weights in wide layers:
+    span * entry_max <= 65535 / MIN_FLUSH, entry_max the spikes one list entry adds), the
+    lanes are instead emptied into 32-bit sums every `flush` inputs (flush * entry_max * span
+    <= 65535): one word per pair, not a word per digit. Two 256-wide layers at T = 4 took
+    2 planes of 6 bits, 256 KiB, over MAX_TABLE_BYTES, so their plain weights, and the
+    spiking model grew faster than the int8 MLP (bench_scaling.py, issue 21)."""
 
     offset: int
     span: int
@@ -50,10 +57,15 @@ class PairedWeights:
     block: int
     planes: int = 1
     bits: int = 16
+    flush: int = 0  # inputs between emptying the lanes into 32-bit sums (0: never needed)
+    entry_max: int = 1  # the most spikes one input adds (its count, up to T), where flush
 
     LANE_MAX: ClassVar[int] = 65535
     BLOCK: ClassVar[int] = 4  # words in registers at once (all planes together)
     MAX_PLANES: ClassVar[int] = 4  # a 32-bit weight span in 8-bit digits at most
+    # Fewest inputs between flushes worth one plane: emptying a word costs about what 8 of
+    # its additions do, while a second plane costs one more addition per input.
+    MIN_FLUSH: ClassVar[int] = 8
     # The largest paired table a layer gets; beyond it the layer keeps its plain weights.
     # The pairs take 2 bytes per weight, the planes 4-16 (8-bit weights: 1 plain), which
     # pays in speed but not where the table no longer fits a part's flash: two 256-wide
@@ -64,19 +76,26 @@ class PairedWeights:
     MAX_TABLE_BYTES: ClassVar[int] = 128 * 1024
 
     @classmethod
-    def of(cls, weight: np.ndarray, max_terms: int, acc_max: int | None = None) -> "PairedWeights | None":
-        """The layout for a [n_out, n_in] weight matrix, or None where no lane width is exact,
-        where its table would exceed MAX_TABLE_BYTES, or (acc_max given) where the planes'
-        recombination, at most span * max_terms, or the offset's offset * max_terms would not
-        fit the layer's accumulator."""
-        if weight.size == 0 or max_terms < 1:
+    def of(cls, weight: np.ndarray, max_terms: int, acc_max: int | None = None,
+           entry_max: int = 1) -> "PairedWeights | None":
+        """The layout for a [n_out, n_in] weight matrix whose lanes sum at most max_terms
+        spikes, at most entry_max of them from one input (its count), or None where no lane
+        width is exact, where its table would exceed MAX_TABLE_BYTES, or (acc_max given)
+        where the planes' recombination or the flushed sums, at most span * max_terms, or the
+        offset's offset * max_terms would not fit the layer's accumulator."""
+        if weight.size == 0 or max_terms < 1 or entry_max < 1:
             return None
         lo, hi = int(weight.min()), int(weight.max())
         offset = max(0, -lo)
         span = max(hi, 0) + offset
+        flush = cls.LANE_MAX // (span * entry_max) if span else 0
+        wide_max = min(acc_max or 2**31 - 1, 2**31 - 1)  # the 32-bit sums, read as the accumulator
         if span * max_terms <= cls.LANE_MAX:
+            planes, bits, flush = 1, 16, 0
+        elif flush >= cls.MIN_FLUSH and max(span, offset) * max_terms <= wide_max:
             planes, bits = 1, 16
         else:
+            flush = 0
             bits = (cls.LANE_MAX // max_terms + 1).bit_length() - 1  # largest with (2^bits - 1) n <= 65535
             if bits < 1:
                 return None
@@ -87,7 +106,8 @@ class PairedWeights:
                 return None
         pairs = (weight.shape[0] + 1) // 2
         block = min(max(1, cls.BLOCK // planes), pairs)
-        paired = cls(offset, span, max_terms, -(-pairs // block) * block, block, planes, bits)
+        paired = cls(offset, span, max_terms, -(-pairs // block) * block, block, planes, bits,
+                     flush, entry_max if flush else 1)
         return paired if paired.table_bytes(weight.shape[1]) <= cls.MAX_TABLE_BYTES else None
 
     def pack(self, weight: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
@@ -113,7 +133,8 @@ class PairedWeights:
 
     @property
     def lane_bound(self) -> int:
-        return self.digit_max * self.max_terms
+        """The most a 16-bit lane holds before it is read (or emptied)."""
+        return self.digit_max * (self.flush * self.entry_max if self.flush else self.max_terms)
 
     @property
     def row_words(self) -> int:

@@ -148,10 +148,11 @@ class SpikingLinear(WeightMatrix, Layer):
     @property
     def paired(self) -> PairedWeights | None:
         """The C accumulates the spikes of a spike-input layer two neurons per addition
-        where the lanes provably cannot overflow (8-bit weights, T * n_in spikes at most)."""
+        where the lanes provably cannot overflow (8-bit weights, T * n_in spikes at most, at
+        most T from one input: its count)."""
         if self.input_kind != "spikes":
             return None
-        return PairedWeights.of(self.weight, self.T * self.n_in, ACC_LIMIT[self.acc_ctype])
+        return PairedWeights.of(self.weight, self.T * self.n_in, ACC_LIMIT[self.acc_ctype], self.T)
 
     @property
     def packed16(self) -> int | None:
