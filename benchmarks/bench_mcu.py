@@ -244,6 +244,64 @@ def acceptance() -> list[str]:
             f"vs {llb['flash_bytes']:,} B | lower | {ok(rll < 1)} |"]
 
 
+# An int8 MLP of the same shape on CMSIS-NN (arm_fully_connected_s8, ARM-software/CMSIS-NN
+# commit 99f736a), instructions per action at -Os, integer entry, inputs uniform in +-1, the
+# maximum over calls: issue 21's independent measurement, quoted as printed there (M4, M0+).
+CMSIS_NN = {"CartPole-v1": ("4-10-2", 1059, 2202), "Acrobot-v1": ("6-64-3", 5597, 10895),
+            "MountainCar-v0": ("2-24-24-3", 5052, 10646), "LunarLander-v3": ("8-64-64-4", 20719, 49288)}
+# issue 21's limits, as fractions of those figures (M4, M0+); LunarLander snn8 T=4 at most
+# 14,500 on the M4
+CMSIS_LIMITS = {"snn8": (0.7, 0.5), "snn8-hdc": (0.35, 0.3)}
+SPIKING = ("snn32", "snn8", "snn32-hdc", "snn8-hdc")
+
+
+def against_int8() -> list[str]:
+    """Every shipped spiking model of a control task against the int8 MLP a firmware engineer
+    would deploy: CMSIS-NN's (issue 21's figures) for snn8 and snn8-hdc, and our own mlp-int8
+    of the same shape on the same core, max over max and mean over mean (the same entry,
+    act: both take the float observation)."""
+    cores = [("cortex-m4f", "M4F"), ("cortex-m0plus", "M0+")]
+    out = ["Against CMSIS-NN's int8 MLP of the same shape (its figures: issue 21's measurement, "
+           "ARM-software/CMSIS-NN commit 99f736a, `arm_fully_connected_s8`, -Os, the max over calls with "
+           "inputs uniform in +-1), our integer entry act_q, mean / max over mcu's inputs; met when the max "
+           "is within the limit:", "",
+           "| task (shape) | model | CMSIS-NN M4 / M0+ | ours M4F | ours M0+ | max / CMSIS-NN (M4F, M0+) "
+           "| limit | met |", "|---|---|---|---|---|---|---|---|"]
+    for task, (shape, c4, c0) in CMSIS_NN.items():
+        for model in models_of(task):
+            r = {t: find(task, Path(model).stem, t) for t, _ in cores}
+            config = r["cortex-m4f"]["config"]
+            if config not in CMSIS_LIMITS:
+                continue
+            l4, l0 = CMSIS_LIMITS[config]
+            most = {t: per_action(r[t], "act_q", "max") for t, _ in cores}
+            q4, q0 = most["cortex-m4f"] / c4, most["cortex-m0plus"] / c0
+            met = q4 <= l4 and q0 <= l0
+            limit = f"{l4} / {l0}"
+            if task == "LunarLander-v3" and config == "snn8" and Path(model).stem == "snn8-T4":
+                met, limit = met and most["cortex-m4f"] <= 14500, limit + ", M4 <= 14,500"
+            out.append(f"| {task} ({shape}) | {Path(model).stem} | {c4:,} / {c0:,} | "
+                       f"{per_action_cell(r['cortex-m4f'], 'act_q')} | {per_action_cell(r['cortex-m0plus'], 'act_q')} "
+                       f"| {q4:.2f}, {q0:.2f} | {limit} | {'yes' if met else '**no**'} |")
+    out += ["", "Against our own `mlp-int8` of the same shape on the same core (`act`, the float entry of "
+            "both; mean / max): faster when both the mean and the max are lower.", "",
+            "| task | model | core | ours act | mlp-int8 act | max / mlp-int8's | faster |",
+            "|---|---|---|---|---|---|---|"]
+    for task in CMSIS_NN:
+        for t, name in cores:
+            base = find(task, "mlp-int8", t)
+            for model in models_of(task):
+                r = find(task, Path(model).stem, t)
+                if r["config"] not in SPIKING:
+                    continue
+                mean, most = per_action(r, "act", "mean"), per_action(r, "act", "max")
+                bmean, bmost = per_action(base, "act", "mean"), per_action(base, "act", "max")
+                faster = mean < bmean and most < bmost
+                out.append(f"| {task} | {Path(model).stem} | {name} | {per_action_cell(r, 'act')} | "
+                           f"{per_action_cell(base, 'act')} | {most / bmost:.2f} | {'yes' if faster else '**no**'} |")
+    return out
+
+
 # What decides the firmware a record measured, for records made before they carried its
 # digest (firmware_sha256): the templates (the harness among them), the runtime, and the
 # code that renders them (mcu.py's compiler flags have not changed since such records).
@@ -338,6 +396,7 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
         scaling_text = (f"**Measured at commit {made[:10]}; the generated C has changed since: these curves show "
                         "the older C and are to be re-run.**\n\n" + scaling_text)
     text = (template.replace("@SCALING@", scaling_text).replace("@SUMMARY@", summary).replace("@ACCEPTANCE@", "\n".join(acceptance()))
+            .replace("@INT8@", "\n".join(against_int8()))
             .replace("@TASKS@", "\n".join(sections).rstrip()).replace("@MACHINE@", machine))
     (ROOT / "docs" / "mcu.md").write_text(text)
     print("wrote docs/mcu.md")
