@@ -261,10 +261,11 @@ def against_int8() -> list[str]:
     of the same shape on the same core, max over max and mean over mean (the same entry,
     act: both take the float observation)."""
     cores = [("cortex-m4f", "M4F"), ("cortex-m0plus", "M0+")]
-    out = ["Against CMSIS-NN's int8 MLP of the same shape (its figures: issue 21's measurement, "
-           "ARM-software/CMSIS-NN commit 99f736a, `arm_fully_connected_s8`, -Os, the max over calls with "
-           "inputs uniform in +-1), our integer entry act_q, mean / max over mcu's inputs; met when the max "
-           "is within the limit:", "",
+    out = ["Against CMSIS-NN's int8 MLP of the same shape (what TensorFlow Lite Micro runs on a Cortex-M; "
+           "its figures from an independent measurement with ARM-software/CMSIS-NN commit 99f736a, "
+           "`arm_fully_connected_s8`, QEMU, -Os, the max over calls with inputs uniform in +-1), our integer "
+           "entry act_q, mean / max over mcu's inputs. The limits are the project's targets, as fractions "
+           "of CMSIS-NN's figures; met when our max is within them:", "",
            "| task (shape) | model | CMSIS-NN M4 / M0+ | ours M4F | ours M0+ | max / CMSIS-NN (M4F, M0+) "
            "| limit | met |", "|---|---|---|---|---|---|---|---|"]
     for task, (shape, c4, c0) in CMSIS_NN.items():
