@@ -9,10 +9,11 @@ import numpy as np
 
 from hypersnn_codegen.model.layers.base import ACTION, SPIKES, Layer, Slot, TraceField, WeightMatrix
 from hypersnn_codegen.model.layers.cformat import c_hex32, c_int, c_list, c_rows
-from hypersnn_codegen.model.layers.ctypes import (ACC_LIMIT, ACC_MAX, INT64_MAX, accumulator_ctype, ctype_bytes,
+from hypersnn_codegen.model.layers.ctypes import (ACC_MAX, INT64_MAX, accumulator_ctype, ctype_bytes,
                                                   index_ctype, signed_ctype)
 from hypersnn_codegen.model.layers.ops import add_ops, int_op_prefix, op_counts_of
-from hypersnn_codegen.model.layers.paired import PairedWeights, count_lists, list_arrays, planes_variant, weight_sum_bound
+from hypersnn_codegen.model.layers.paired import (PairedWeights, count_lists, list_arrays, planes_variant,
+                                                  weight_sum_bound, weight_table_bytes)
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,15 +82,11 @@ class IntegerReadout(WeightMatrix, Layer):
     @property
     def paired(self) -> PairedWeights | None:
         """As SpikingLinear.paired: classes two per 32-bit addition where that is exact."""
-        return PairedWeights.of(self.weight, self.T * self.n_in, ACC_LIMIT[self.acc_ctype], self.T)
+        return PairedWeights.of_spike_sums(self.weight, self.T, self.acc_ctype)
 
     @property
     def table_bytes(self) -> int:
-        paired = self.paired
-        if planes_variant(paired, self.acc_ctype) is not None:  # planes on Thumb-1 only: the plain table
-            paired = None
-        weights = (paired.table_bytes(self.n_in) if paired is not None
-                   else self.n_in * self.n_classes * ctype_bytes(self.weight_ctype))
+        weights = weight_table_bytes(self.paired, self.acc_ctype, self.weight, self.weight_ctype)
         return weights + self.n_classes * ctype_bytes(self.initial_ctype)
 
     def current_bound(self) -> int:

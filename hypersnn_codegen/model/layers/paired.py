@@ -8,6 +8,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from hypersnn_codegen.model.layers.ctypes import ACC_LIMIT, ctype_bytes
+
 
 def exact_matmul(x: np.ndarray, w: np.ndarray, bound: int) -> np.ndarray:
     """x @ w.T in integers. Float64 BLAS is exact while every partial sum stays below 2^53
@@ -110,6 +112,12 @@ class PairedWeights:
                      flush, entry_max if flush else 1)
         return paired if paired.table_bytes(weight.shape[1]) <= cls.MAX_TABLE_BYTES else None
 
+    @classmethod
+    def of_spike_sums(cls, weight: np.ndarray, T: int, acc_ctype: str) -> "PairedWeights | None":
+        """The layout of a layer that sums T spike vectors (or their counts, up to T per input)
+        into an acc_ctype accumulator: what the spiking layers and the readout use."""
+        return cls.of(weight, T * weight.shape[1], ACC_LIMIT[acc_ctype], T)
+
     def pack(self, weight: np.ndarray, order: np.ndarray | None = None) -> np.ndarray:
         """[n_in, words * planes] uint32; lane k holds neuron order[k] (default: neuron k).
         The C puts the neurons the action depends on first, so its action entries add only
@@ -165,6 +173,15 @@ def planes_variant(paired: PairedWeights | None, acc_ctype: str, scratch: list |
     if scratch is not None:
         overrides["scratch"] = scratch
     return dict(macro="HSNN_SPLIT_WIDE", overrides=overrides)
+
+
+def weight_table_bytes(paired: PairedWeights | None, acc_ctype: str, weight: np.ndarray, weight_ctype: str) -> int:
+    """The bytes of a spike-summing layer's weights as the flash holds them: its pairs, or,
+    where its planes are only the Thumb-1 form (planes_variant) or it has none, its plain
+    table (the larger of its two forms is not counted twice)."""
+    if paired is not None and planes_variant(paired, acc_ctype) is None:
+        return paired.table_bytes(weight.shape[1])
+    return weight.size * ctype_bytes(weight_ctype)
 
 
 def count_lists(paired: PairedWeights | None, acc_ctype: str, counts_in: bool, T: int) -> list[dict] | None:

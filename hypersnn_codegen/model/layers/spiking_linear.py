@@ -9,12 +9,12 @@ import numpy as np
 
 from hypersnn_codegen.model.layers.base import INT, SPIKES, Layer, Slot, TraceField, WeightMatrix
 from hypersnn_codegen.model.layers.cformat import c_hex32, c_int, c_list, c_rows
-from hypersnn_codegen.model.layers.ctypes import (ACC_LIMIT, ACC_MAX, INT64_MAX, accumulator_ctype, ctype_bytes,
+from hypersnn_codegen.model.layers.ctypes import (ACC_MAX, INT64_MAX, accumulator_ctype, ctype_bytes,
                                                   index_ctype, signed_ctype, unsigned_ctype)
 from hypersnn_codegen.model.layers.fire import integrate_and_fire
 from hypersnn_codegen.model.layers.ops import add_ops, int_op_prefix, op_counts_of
 from hypersnn_codegen.model.layers.paired import (PairedWeights, count_lists, exact_matmul, list_arrays, live_first,
-                                                  planes_variant, weight_sum_bound)
+                                                  planes_variant, weight_sum_bound, weight_table_bytes)
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,7 +152,7 @@ class SpikingLinear(WeightMatrix, Layer):
         most T from one input: its count)."""
         if self.input_kind != "spikes":
             return None
-        return PairedWeights.of(self.weight, self.T * self.n_in, ACC_LIMIT[self.acc_ctype], self.T)
+        return PairedWeights.of_spike_sums(self.weight, self.T, self.acc_ctype)
 
     @property
     def packed16(self) -> int | None:
@@ -189,11 +189,7 @@ class SpikingLinear(WeightMatrix, Layer):
     @property
     def table_bytes(self) -> int:
         """The constant tables the C holds: weights, initial currents, thresholds."""
-        paired = self.paired
-        if planes_variant(paired, self.acc_ctype) is not None:  # planes on Thumb-1 only: the plain table
-            paired = None
-        weights = (paired.table_bytes(self.n_in) if paired is not None
-                   else self.n_in * self.n_out * ctype_bytes(self.weight_ctype))
+        weights = weight_table_bytes(self.paired, self.acc_ctype, self.weight, self.weight_ctype)
         return weights + self.n_out * ctype_bytes(self.initial_ctype) + self.n_out * ctype_bytes(self.acc_ctype)
 
     # report
