@@ -3,7 +3,7 @@
 with noise-aware training, every model swept under the four noise kinds at the task's levels,
 100 episodes per cell) summarised with confidence intervals over the seeds.
 
-    hypersnn-codegen sweep benchmarks/grids/robustness-TASK.toml --out benchmarks/out/sweeps/TASK
+    hypersnn-codegen sweep benchmarks/grids/robustness-TASK.toml --out benchmarks/sweeps/TASK
     .venv/bin/python benchmarks/robustness_trained.py [--tasks CartPole-v1,...] [--docs-only]
 
 The script reads each finished sweep's cells and writes one compact record per task,
@@ -45,12 +45,12 @@ KINDS = ("gaussian", "uniform", "poisson", "jitter")
 
 
 def sweep_dir(task: str) -> Path:
-    return ROOT / "benchmarks" / "out" / "sweeps" / TASK_DIRS[task]
+    return ROOT / "benchmarks" / "sweeps" / TASK_DIRS[task]
 
 
 def sweep_command(task: str) -> str:
     d = TASK_DIRS[task]
-    return f"hypersnn-codegen sweep benchmarks/grids/robustness-{d}.toml --out benchmarks/out/sweeps/{d}"
+    return f"hypersnn-codegen sweep benchmarks/grids/robustness-{d}.toml --out benchmarks/sweeps/{d}"
 
 
 def collect(task: str) -> dict:
