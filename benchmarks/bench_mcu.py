@@ -391,11 +391,15 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
     template = (ROOT / "benchmarks" / "mcu.md.in").read_text()
     scaling = ROOT / "benchmarks" / "results" / "scaling.md"  # bench_scaling.py's table and sentences
     scaling_text = scaling.read_text().strip() if scaling.exists() else "(not measured yet: run bench_scaling.py)"
-    made = json.loads((ROOT / "benchmarks/results/scaling.json").read_text()).get("provenance", {}).get("commit") \
-        if scaling.exists() else None
-    if made and c_changed_since(made):
-        scaling_text = (f"**Measured at commit {made[:10]}; the generated C has changed since: these curves show "
-                        "the older C and are to be re-run.**\n\n" + scaling_text)
+    record = json.loads((ROOT / "benchmarks/results/scaling.json").read_text()) if scaling.exists() else {}
+    made = record.get("provenance", {}).get("commit")
+    # the sources moved since: the curves are stale only where a run's firmware is not the same
+    # today (bench_scaling.firmware_changed rebuilds the models and compares the digests)
+    changed = __import__("bench_scaling").firmware_changed(record) if made and c_changed_since(made) else []
+    if changed:
+        scaling_text = (f"**Measured at commit {made[:10]}; the generated C has changed since for {len(changed)} of "
+                        f"{len(record['rows'])} runs: these curves show the older C and are to be re-run.**\n\n"
+                        + scaling_text)
     text = (template.replace("@SCALING@", scaling_text).replace("@SUMMARY@", summary).replace("@ACCEPTANCE@", "\n".join(acceptance()))
             .replace("@INT8@", "\n".join(against_int8()))
             .replace("@TASKS@", "\n".join(sections).rstrip()).replace("@MACHINE@", machine))

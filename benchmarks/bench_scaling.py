@@ -250,6 +250,33 @@ def write_models(models: list[dict], where: Path) -> None:
         m["spike_rate_first_input"] = spike_rate(model, obs[:1])  # the input a single-call count is of
 
 
+def firmware_changed(record: dict) -> list[str]:
+    """The runs of a record whose firmware today's code writes differently: each model of its
+    grid rebuilt (the same seeded checkpoints) and its firmware digest compared with the one
+    its mcu result carries (targets.base.Firmware.sources_digest). A record is then the
+    current C's figures exactly when this is empty, whatever else moved in the code."""
+    import tempfile
+
+    from hypersnn_codegen.codegen.render import default_name
+    from hypersnn_codegen.targets.registry import firmware
+
+    from hypersnn_codegen.model.checkpoint import read
+
+    models = grid(record["widths"], record["depths"], record["time_steps"], record["families"])
+    changed = []
+    with tempfile.TemporaryDirectory(prefix="hsnn-scaling-") as tmp:
+        write_models(models, Path(tmp) / "models")  # as the run made them, in the run's order
+        for r in record["rows"]:
+            if "mcu" not in r or "firmware_sha256" not in r["mcu"]:
+                changed += [] if "error" in r else [f"{r['name']} on {r['target']}"]
+                continue
+            model = build_model(read(str(Path(tmp) / "models" / f"{r['name']}.pt")))
+            fw = firmware(model, default_name(r["mcu"]["model"]), r["target"], r["mcu"].get("opt", "-Os"))
+            if fw.sources_digest() != r["mcu"]["firmware_sha256"]:
+                changed.append(f"{r['name']} on {r['target']}")
+    return changed
+
+
 # --------------------------------------------------------------------------- measuring
 
 def mcu_args(checkpoint: str, targets, json_path: Path) -> list[str]:
@@ -371,6 +398,54 @@ def growth_sentences(rows: list[dict], targets, families, baseline: str = "mlp-i
     return out
 
 
+def marginal_sentences(rows: list[dict], targets, families, baseline: str = "mlp-int8") -> list[str]:
+    """Per target and depth, what one more hidden neuron costs between the two widest widths
+    every family built at, family by family: the growth that decides whether two curves cross.
+    A log-log slope alone does not, since it also counts how small a model's fixed cost is
+    (mlp-int8 on the M0+ spends most of a narrow model's instructions on its input and
+    requantization: its slope is the lowest while each neuron costs the most)."""
+    c = curves(rows)
+    out = []
+    for target in targets:
+        for depth in sorted({k[2] for k in c if k[0] == target}):
+            lines = {k: v for k, v in c.items() if k[0] == target and k[2] == depth and k[1] in families}
+            # the two widest widths the spiking families and the baseline all built at; a family
+            # that did not build at those (too large for the flash) gives its own, named
+            core = [set(v["widths"]) for k, v in lines.items() if CONFIGS[k[1]].spiking or k[1] == baseline]
+            common = sorted(set.intersection(*core)) if core else []
+            if len(common) < 2:
+                continue
+            a, b = common[-2:]
+            cost: dict[str, list[tuple]] = {}
+            span_of: dict[str, tuple] = {}
+            for (_, family, _, T), v in lines.items():
+                at = dict(zip(v["widths"], v["values"]))
+                lo, hi = (a, b) if a in at and b in at else tuple(v["widths"][-2:])
+                span_of[family] = (lo, hi)
+                cost.setdefault(family, []).append((T, (at[hi] - at[lo]) / (hi - lo)))
+            parts = []
+            for family in families:
+                if family not in cost:
+                    continue
+                vals = [x for _, x in cost[family]]
+                span = f"{min(vals):,.0f}" if len(vals) == 1 else f"{min(vals):,.0f}-{max(vals):,.0f}"
+                notes = [f"T = {', '.join(str(t) for t, _ in sorted(cost[family]))}"] if CONFIGS[family].spiking else []
+                if span_of[family] != (a, b):
+                    notes.append(f"widths {span_of[family][0]}-{span_of[family][1]}")
+                parts.append(f"{family} {span}" + (f" ({'; '.join(notes)})" if notes else ""))
+            verdict = ""
+            if baseline in cost:
+                base = max(x for _, x in cost[baseline])
+                spiking = [f for f in families if f in cost and CONFIGS[f].spiking]
+                above = [f for f in spiking if max(x for _, x in cost[f]) > base]
+                verdict = (f": every spiking family's below {baseline}'s" if spiking and not above else
+                           f": above {baseline}'s: {', '.join(above)}" if above else "")
+            layers = "one hidden layer" if depth == 1 else f"{depth} hidden layers"
+            out.append(f"On {target} with {layers}, one more hidden neuron between widths {a} and {b} costs "
+                       f"(instructions per action) {', '.join(parts)}{verdict}.")
+    return out
+
+
 # --------------------------------------------------------------------------- outputs
 
 STYLE = {"snn8": "tab:blue", "snn8-hdc": "tab:green", "mlp-int8": "tab:red", "mlp-fp32": "tab:gray"}
@@ -475,7 +550,13 @@ def markdown(record: dict) -> str:
            ""]
     for target in targets:
         out += table(rows, target, widths) + [""]
-    out += record["growth"]
+    out += [s for s in record["growth"] if "one more hidden neuron" not in s]
+    marginal = [s for s in record["growth"] if "one more hidden neuron" in s]
+    if marginal:
+        out += ["", "A slope also reflects a model's fixed cost: mlp-int8 spends most of a narrow model's "
+                "instructions on quantizing its input and requantizing (on the M0+ in soft float), so its "
+                "slope is the lowest there while each neuron it adds costs the most. Whether two curves "
+                "cross is decided by what one more neuron costs:", ""] + marginal
     failed = [r for r in rows if "error" in r]
     if failed:
         out += ["", "Not built: " + "; ".join(f"{r['name']} on {r['target']} ({short_error(r['error'])})"
@@ -512,7 +593,8 @@ def main(argv=None) -> int:
     work = (out / "work") if out else OUT
     if a.docs_only:
         record = json.loads((results / "scaling.json").read_text())
-        record["growth"] = growth_sentences(record["rows"], record["targets"], record["families"])
+        record["growth"] = (growth_sentences(record["rows"], record["targets"], record["families"])
+                            + marginal_sentences(record["rows"], record["targets"], record["families"]))
         write_outputs(record, results, plots)
         return 0
     t0 = time.perf_counter()
@@ -532,7 +614,7 @@ def main(argv=None) -> int:
               "mismatches": sum(r.get("mismatches", 0) for r in rows),
               "slopes": [{"target": k[0], "family": k[1], "depth": k[2], "T": k[3], **v}
                          for k, v in curves(rows).items()],
-              "growth": growth_sentences(rows, targets, families),
+              "growth": growth_sentences(rows, targets, families) + marginal_sentences(rows, targets, families),
               "wall_time_s": round(time.perf_counter() - t0, 1)}
     record["provenance"] = provenance(sorted({r["command"] for r in rows}), SCRIPT,
                                       tools=("arm-none-eabi-gcc", "qemu-system-arm"))

@@ -116,3 +116,22 @@ def test_slopes_of_known_curves():
     assert bench_scaling.growth_sentences(rows + short, ["cortex-m4f"], ["mlp-fp32"]) == [
         "On cortex-m4f, mlp-fp32's instructions per action grow about quadratically with 2 hidden layers "
         "(log-log slope 2.00, widths 16-128, mlp-int8's 2.00)."]
+
+
+def test_the_cost_of_one_more_neuron_decides_the_growth():
+    """A curve with a large fixed cost has the lower log-log slope and still grows faster:
+    the sentence gives each family's added instructions per hidden neuron at the wide end."""
+    w = [16, 32, 64, 128, 256]
+    rows = (_rows("mlp-int8", 1, 1, w, [10_000 + 8 * x for x in w])
+            + _rows("snn8", 1, 1, w, [20 + 2 * x for x in w]) + _rows("snn8", 1, 4, w, [20 + 3 * x for x in w]))
+    c = bench_scaling.curves(rows)
+    assert c[("cortex-m4f", "snn8", 1, 1)]["slope"] > c[("cortex-m4f", "mlp-int8", 1, 1)]["slope"]
+    assert bench_scaling.marginal_sentences(rows, ["cortex-m4f"], ["snn8", "mlp-int8"]) == [
+        "On cortex-m4f with one hidden layer, one more hidden neuron between widths 128 and 256 costs "
+        "(instructions per action) snn8 2-3 (T = 1, 4), mlp-int8 8: every spiking family's below mlp-int8's."]
+    worse = rows + _rows("snn8-hdc", 1, 2, w, [9 * x for x in w])
+    assert bench_scaling.marginal_sentences(worse, ["cortex-m4f"], ["snn8", "snn8-hdc", "mlp-int8"])[0].endswith(
+        "snn8-hdc 9 (T = 2), mlp-int8 8: above mlp-int8's: snn8-hdc.")
+    short = worse + _rows("mlp-fp32", 1, 1, w[:4], [50 * x for x in w[:4]])  # did not build at 256
+    assert "mlp-fp32 50 (widths 64-128)" in bench_scaling.marginal_sentences(
+        short, ["cortex-m4f"], ["snn8", "mlp-int8", "mlp-fp32"])[0]
