@@ -15,10 +15,11 @@ show their one call on the first closed-loop observation, marked "(one call)").
 The instruction counts are exact and do not depend on the machine's load, so --jobs
 commands run at once. --docs-only rebuilds the table and docs/mcu.md from the stored JSON.
 --per-model runs one command per model instead, each writing its own JSON under
-benchmarks/out/mcu-parts/ (a cache, not committed) and skipping the models already stored: an AVR run of
-LunarLander takes hours, and this lets it resume. When a task's parts are complete they are merged
-into results/mcu/TASK-TARGET.json; a task whose TASK-TARGET.json exists is not run again, so delete
-it to re-measure.
+benchmarks/results/mcu/parts/ and skipping the models already stored: an AVR run of digits or
+LunarLander takes hours, longer than a working session, so the parts are committed as they finish
+and a run on a fresh clone resumes from them. When a task's parts are complete they are merged
+into results/mcu/TASK-TARGET.json and removed; a task whose TASK-TARGET.json exists is not run
+again, so delete it to re-measure.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ from provenance import stamp  # noqa: E402
 
 TARGETS = ["cortex-m0plus", "cortex-m3", "cortex-m4f", "avr"]
 RESULTS = ROOT / "benchmarks" / "results" / "mcu"
-PARTS = ROOT / "benchmarks" / "out" / "mcu-parts"  # --per-model: one JSON per model, so a long AVR run can resume (a cache, not committed)
+PARTS = RESULTS / "parts"  # --per-model: one JSON per model, committed, so a long AVR run resumes
 
 
 @functools.cache
@@ -110,12 +111,14 @@ def merge_parts(task: str, target: str) -> bool:
     dates = {c: subprocess.run(["git", "show", "-s", "--format=%ct", c.removesuffix("-dirty")], cwd=ROOT,
                                capture_output=True, text=True).stdout.strip() for c in commits}
     oldest = min(commits, key=lambda c: (int(dates[c] or 0), c))
-    cmds = ["hypersnn-codegen " + " ".join(shlex.quote(a) for a in part_args(task, target, m)) for m in models]
+    cmds = [r["provenance"]["command"] for r in records]  # as each part was run
     merged = {"results": [r for rec in records for r in rec["results"]],
               "provenance": {**records[commits.index(oldest)]["provenance"], "command": cmds,
                              "recorded": "merged from the per-model records by benchmarks/bench_mcu.py --per-model"}}
     out = RESULTS / f"{SHIPPED_DIRS[task]}-{target}.json"
     out.write_text(json.dumps(merged, indent=2) + "\n")
+    for part in parts:
+        part.unlink()
     print(f"wrote {out.relative_to(ROOT)} ({len(models)} models)")
     return True
 
@@ -414,7 +417,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--docs-only", action="store_true", help="only rebuild the table and docs from the stored JSON")
     ap.add_argument("--per-model", action="store_true",
-                    help="one mcu command per model, each with its own JSON under benchmarks/out/mcu-parts/; "
+                    help="one mcu command per model, each with its own JSON under benchmarks/results/mcu/parts/; "
                          "models whose JSON exists are skipped, so an interrupted run resumes, and when a "
                          "task's parts are complete they are merged into results/mcu/TASK-TARGET.json "
                          "(delete that file to re-run its models; each command already runs one emulator "
