@@ -102,7 +102,12 @@ def test_stamp_adds_the_provenance_and_keeps_the_record(tmp_path):
 def test_results_hold_one_copy_of_each_record_and_no_cache():
     assert RECORDS, "no records found"
     assert not (RESULTS / "results.json").exists()  # it duplicated models/*.json
-    assert not [p for p in RESULTS.rglob("*") if p.is_dir() and p.name == "parts"]  # resume caches: benchmarks/out/
+    # bench_mcu --per-model's parts of a run in progress (committed: it outlasts a session), never
+    # beside the merged record of the same task and target, which removes them
+    for part in (RESULTS / "mcu" / "parts").glob("*.json"):
+        merged = [r for r in (RESULTS / "mcu").glob("*.json") if part.name.startswith(r.stem + "-")]
+        assert not merged, (part.name, merged)
+    assert not [p for p in RESULTS.rglob("*") if p.is_dir() and p.name == "parts" and p.parent.name != "mcu"]
 
 
 # ----------------------------------------------------------------------------- energy: recomputed in seconds
