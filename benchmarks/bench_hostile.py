@@ -1,7 +1,8 @@
 """10,000,000 random and adversarial observations per shipped model, through the C built
 with AddressSanitizer and UndefinedBehaviorSanitizer, compared with the reference.
 
-    .venv/bin/python benchmarks/bench_hostile.py [--tasks CartPole-v1,...,classify:digits] [--inputs 10000000] [--missing-only] [--docs-only]
+    .venv/bin/python benchmarks/bench_hostile.py [--tasks CartPole-v1,...,classify:digits] [--inputs 10000000]
+                                                 [--jobs 2] [--missing-only | --stale-only] [--docs-only]
 
 For each shipped model it runs
 
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+from concurrent.futures import ThreadPoolExecutor
 import hashlib
 import json
 import os
@@ -78,13 +80,22 @@ def main() -> None:
     ap.add_argument("--docs-only", action="store_true", help="only rewrite the table from the stored JSON")
     ap.add_argument("--missing-only", action="store_true",
                     help="run only the models that have no stored JSON yet, then rewrite the table")
+    ap.add_argument("--stale-only", action="store_true",
+                    help="run only the models with no stored JSON or one checked with an older C")
+    ap.add_argument("--jobs", type=int, default=2, help="commands at once (each uses one core; default 2)")
     a = ap.parse_args()
     models = [m for task in a.tasks.split(",") for m in models_of(task)]
     RESULTS.mkdir(parents=True, exist_ok=True)
     walls = {}
     if not a.docs_only:
-        todo = [m for m in models if not (a.missing_only and (ROOT / args_for(m, a.inputs)[-1]).exists())]
-        for k, model in enumerate(todo, 1):
+        def wanted(m: str) -> bool:
+            path = ROOT / args_for(m, a.inputs)[-1]
+            if a.missing_only or a.stale_only:
+                return not path.exists() or (a.stale_only and "re-run" in measured_at(json.loads(path.read_text())))
+            return True
+        todo = [m for m in models if wanted(m)]
+
+        def run(model: str) -> None:
             args = args_for(model, a.inputs)
             cmd = "hypersnn-codegen " + " ".join(shlex.quote(x) for x in args)
             t0 = time.perf_counter()
@@ -96,7 +107,10 @@ def main() -> None:
             record = json.loads((ROOT / args[-1]).read_text())
             (ROOT / args[-1]).write_text(json.dumps({**record, "c_sha256": c_digest(model)}, indent=2) + "\n")
             stamp(ROOT / args[-1], cmd, "benchmarks/bench_hostile.py", tools=("gcc", "clang"))
-            print(f"[{k}/{len(todo)}, {walls[model]:5.0f} s] {cmd}", flush=True)
+            print(f"[{len(walls)}/{len(todo)}, {walls[model]:5.0f} s] {cmd}", flush=True)
+
+        with ThreadPoolExecutor(max(1, a.jobs)) as pool:
+            list(pool.map(run, todo))
     rows = ["| model | inputs (random + edge) | mismatches | sanitizer reports | random inputs/s | measured at |",
             "|---|---|---|---|---|---|"]
     total, missing, stale = 0, [], []
