@@ -398,7 +398,11 @@ def write_docs(tasks: list[str], targets: list[str], walls: dict) -> None:
     made = record.get("provenance", {}).get("commit")
     # the sources moved since: the curves are stale only where a run's firmware is not the same
     # today (bench_scaling.firmware_changed rebuilds the models and compares the digests)
-    changed = __import__("bench_scaling").firmware_changed(record) if made and c_changed_since(made) else []
+    changed = []
+    if made and c_changed_since(made):
+        from bench_scaling import firmware_changed  # here: it registers its environment on import
+
+        changed = firmware_changed(record)
     if changed:
         scaling_text = (f"**Measured at commit {made[:10]}; the generated C has changed since for {len(changed)} of "
                         f"{len(record['rows'])} runs: these curves show the older C and are to be re-run.**\n\n"
