@@ -65,22 +65,40 @@ def collect(task: str) -> dict:
         done = json.loads((cell / "robustness" / "done.json").read_text())
         if done["status"] != "ok":
             raise SystemExit(f"{task}: robustness cell of {row['model']} is {done['status']}: finish the sweep first")
+        if not done.get("commit") or done["commit"].endswith("-dirty"):
+            raise SystemExit(f"{task}: {row['model']} ran outside a clean git tree ({done.get('commit')}): rerun it")
         commits.add(done["commit"])
         results = json.loads((cell / "robustness" / "robustness" / "results.json").read_text())
         levels: dict[str, dict[str, float]] = {}
         for c in results["results"]:
             levels.setdefault(c["noise"], {})[f"{c['level']:g}"] = round(float(c["reward_mean"]), 4)
         verify = row.get("verify") or {}
-        models.append({"config": row["config"], "T": row["T"], "seed": row["seed"],
+        models.append({"config": row["config"], "T": row["T"], "seed": row["seed"], "commit": done["commit"],
                        "train_noise": row["train_noise"], "episodes": results["episodes"],
                        "test_reward": row["train"].get("test_reward_mean"),
                        "verify_mismatches": verify.get("mismatches"), "verify_comparisons": verify.get("comparisons"),
                        "reward": levels})
-    if len(commits) != 1:
-        raise SystemExit(f"{task}: the sweep's cells ran at {len(commits)} commits ({sorted(commits)}): one expected")
+    newest = latest(commits)
+    recorded = "collected from the sweep's cells by benchmarks/robustness_trained.py"
+    if len(commits) > 1:
+        recorded += (f"; the cells ran at {len(commits)} commits (each model's `commit`), the newest "
+                     "descending from the others")
     return {"task": task, "grid": f"benchmarks/grids/robustness-{TASK_DIRS[task]}.toml", "models": models,
-            "provenance": {"commit": commits.pop(), "command": [sweep_command(task)], "versions": versions(),
-                           "recorded": "collected from the sweep's cells by benchmarks/robustness_trained.py"}}
+            "provenance": {"commit": newest, "command": [sweep_command(task)], "versions": versions(),
+                           "recorded": recorded}}
+
+
+def latest(commits: set[str]) -> str:
+    """The one of `commits` that descends from all the others (a sweep resumed at a later
+    commit keeps the cells it had finished: e.g. the clean-trained cells when only
+    noise-aware training changed); anything else is refused."""
+    import subprocess
+
+    for c in commits:
+        if all(subprocess.run(["git", "merge-base", "--is-ancestor", o.removesuffix("-dirty"),
+                               c.removesuffix("-dirty")], cwd=ROOT).returncode == 0 for o in commits):
+            return c
+    raise SystemExit(f"the sweep's cells ran at commits of no single line ({sorted(commits)})")
 
 
 def score(model: dict, kind: str | None) -> float:

@@ -110,24 +110,29 @@ def _is_multiple(x, step):
     return np.abs(x / step - np.round(x / step)) < 1e-3
 
 
-def test_fit_data_targets_are_the_teachers_on_clean_states_and_inputs_are_noisy():
+def test_fit_data_inputs_are_noisy_and_the_teacher_labels_them():
     source, data, _ = _source(SPEC)
     clean = np.concatenate(data.obs)
     x, y, w = source.fit_data()
-    want_y, want_w = StubTeacher().act(clean), StubTeacher().margins(clean)
-    assert np.array_equal(y.numpy(), want_y)
+    # the teacher's action and weight on what the sensors show, not on the clean state
+    shown = x.numpy()
+    want_y, want_w = StubTeacher().act(shown), StubTeacher().margins(shown)
+    assert np.array_equal(y.numpy(), want_y) and not np.array_equal(y.numpy(), StubTeacher().act(clean))
     assert np.allclose(w.numpy(), np.clip(want_w / want_w.mean(), 0, 10))
-    diff = x.numpy().astype(np.float64) - clean
+    diff = shown.astype(np.float64) - clean
     # every state but the few whose four Poisson draws were all 0 (e^-4 of them)
     assert x.dtype == torch.float32 and np.mean(np.abs(diff).max(axis=1) > 0) > 0.98
     # each state got one kind: Poisson's noise is >= 0 and a multiple of 0.03, Gaussian's is not
     poisson = np.all(_is_multiple(diff, 0.03) & (diff > -1e-6), axis=1)
     assert 0.45 < poisson.mean() < 0.55
     assert np.allclose(diff[~poisson].std(axis=0), 0.05, rtol=0.05)
-    x2, y2, _ = source.fit_data()  # fresh noise at every call, the same targets
-    assert not np.array_equal(x.numpy(), x2.numpy()) and np.array_equal(y.numpy(), y2.numpy())
-    xl, yl, wl = source.labelled()  # the HDC stage's labelled states: noisy the same way
-    assert isinstance(xl, np.ndarray) and np.array_equal(yl, want_y) and np.allclose(wl, w.numpy())
+    x2, y2, _ = source.fit_data()  # fresh noise at every call, labelled again
+    assert not np.array_equal(x.numpy(), x2.numpy())
+    assert np.array_equal(y2.numpy(), StubTeacher().act(x2.numpy()))
+    assert np.array_equal(np.concatenate(data.obs), clean)  # the stored states stay clean
+    xl, yl, wl = source.labelled()  # the HDC stage's labelled states: noisy and labelled the same way
+    assert isinstance(xl, np.ndarray) and np.array_equal(yl, StubTeacher().act(xl))
+    assert np.allclose(wl, np.clip(StubTeacher().margins(xl) / StubTeacher().margins(xl).mean(), 0, 10))
     assert not np.array_equal(xl, clean.astype(np.float32)) and not np.array_equal(xl, x2.numpy())
 
 

@@ -55,8 +55,8 @@ def add_parser(sub) -> None:
     t.add_argument("--train-noise", type=train_noise_type, default=None, metavar="KIND:LEVEL,...",
                    help="train the student, SNN and HDC stages on observations with the robustness sweep's "
                         "sensor noise (e.g. gaussian:0.05,poisson:0.03: kinds gaussian, uniform, poisson, jitter, "
-                        "each at most once, 0 < level <= 1 times the task's noise scale) while the teacher labels "
-                        "the clean states (docs/training.md)")
+                        "each at most once, level in the task's noise units, at most its sweep's largest) and the "
+                        "teacher labelling those noisy observations (docs/training.md)")
     add_quiet(t, "no progress bars")
     t.set_defaults(func=run)
 

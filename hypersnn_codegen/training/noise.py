@@ -1,6 +1,6 @@
 """Noise-aware training (`train --train-noise gaussian:0.05,poisson:0.03`): the sensor noise
 of envs/noise.py (the definitions the robustness sweeps use) added to what the student, the
-SNN stage and the HDC stage see, while the DQN teacher labels the clean state.
+SNN stage and the HDC stage see, and the DQN teacher labels those noisy observations.
 
 A spec is `KIND:LEVEL` items, comma separated: each kind of envs.noise.KINDS at most once,
 each level a finite number with 0 < level <= envs.noise.MAX_LEVEL and at most the largest
@@ -11,10 +11,13 @@ Every noisy state gets one of the listed kinds, drawn uniformly per state, at it
 
 Where the noise goes (train.py, episodes.py; docs/training.md "Training with sensor noise"):
   fit      each time a stage asks for its fit data, and each time the HDC stage asks for
-           its labelled states, every stored state gets fresh noise; the targets and
-           weights stay the teacher's on the clean state;
+           its labelled states, every stored state gets fresh noise, and the targets and
+           weights are the teacher's on that noisy observation (the teacher's action on
+           the clean state, the first design, made CartPole's students fail: a student
+           fitting it from noisy inputs learns to lean on the least noisy inputs, which
+           per state is right and in closed loop lets the pole fall; docs/training.md);
   collect  the student acts on noisy observations in its DAgger episodes; the clean
-           states it visits are stored and labelled;
+           states it visits are stored;
   validate every validation run sees the same noise (per episode chunk, as the
            robustness sweep draws it), so rounds are compared under identical noise.
 Each use has its own generator derived from the training seed (`generator`), so the same

@@ -17,7 +17,7 @@ Stages (docs/training.md gives the measurements behind the choice):
             states, grouped by the teacher's action; fine-tuning through the HDC decision;
             position pruning. hdc.py.
 With `train_noise` (noise-aware training, noise.py) stages 2-4 see the states, and the
-student acts, through noisy sensors; the teacher labels the clean states.
+student acts, through noisy sensors; the teacher labels what the sensors show.
 Stages 2-4 are pipeline.py's, shared with classifier training; this module is the control
 entry: the teacher, the DAgger source of labelled states, the test episodes and the
 checkpoint's metadata. Every stage is evaluated on validation seeds; the best round of each
@@ -68,11 +68,14 @@ class DaggerData:
     def add(self, obs: np.ndarray):
         self.obs.append(np.asarray(obs, dtype=np.float32))
 
-    def tensors(self, teacher: Teacher):
+    def tensors(self, teacher: Teacher, shown=None):
         """(states, the teacher's actions, weights): a state's weight is the teacher's
         margin there (Teacher.margins: its Q-value gap between the best two actions), over
-        the mean margin, at most 10."""
+        the mean margin, at most 10. shown(states) -> what the sensors show instead
+        (noise-aware training): then those are the inputs, and the teacher labels them."""
         obs = np.concatenate(self.obs)
+        if shown is not None:
+            obs = shown(obs)
         target = teacher.act(obs)
         gap = teacher.margins(obs)
         weight = gap / max(float(gap.mean()), 1e-8)
@@ -85,10 +88,11 @@ def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng
     """The pipeline's labelled states for control: the DAgger aggregate, labelled by the
     teacher, grown after each round by the student's own episodes.
 
-    noise (noise-aware training): the inputs of the fit data and of the labelled states get
-    fresh noise at every call (the targets and weights stay the teacher's on the clean
-    states), the student acts on noisy observations while the clean states it visits are
-    stored, and validation runs under noise (episodes.validate); task.noise_scale scales it."""
+    noise (noise-aware training): the stored states get fresh noise at every call of the
+    fit data and of the labelled states, and the teacher labels and weighs the noisy
+    observations (labelling the clean state instead made the students fail: docs/training.md),
+    the student acts on noisy observations while the clean states it visits are stored, and
+    validation runs under noise (episodes.validate); task.noise_scale scales it."""
     if noise is None:
         def labelled():
             obs = np.concatenate(data.obs)
@@ -102,8 +106,7 @@ def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng
     fit_rng, collect_rng = generator(seed, "fit"), generator(seed, "collect")
 
     def fit_data():
-        obs, target, weight = data.tensors(teacher)
-        return torch.as_tensor(noise.apply(obs.numpy(), fit_rng, task.noise_scale)), target, weight
+        return data.tensors(teacher, lambda obs: noise.apply(obs, fit_rng, task.noise_scale))
 
     def labelled():
         obs, target, weight = fit_data()
@@ -167,7 +170,7 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         check_task(train_noise, env_id, task.noise_levels)
         log(f"train noise: {train_noise.text} (x the task's noise scale; the student, snn and hdc stages fit on "
             "noisy inputs, the student acts and is validated on noisy observations, the teacher labels the "
-            "clean states)")
+            "noisy inputs)")
     t0 = time.time()
     with single_thread():
         torch.manual_seed(seed)
