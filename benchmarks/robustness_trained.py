@@ -227,6 +227,13 @@ def task_lines(record: dict) -> list[str]:
             out.append(f"- {base} ({config} in the paper), trained {noise_label(noise)}: "
                        + ", ".join(f"{k} {v}" for k, v in per.items())
                        + f"; at least as robust as the MLP under {len(held)} of {len(kinds)} kinds.")
+    at: dict[str, int] = {}
+    for m in record["models"]:
+        c = m.get("commit") or record["provenance"]["commit"]
+        at[c] = at.get(c, 0) + 1
+    if len(at) > 1:  # a sweep resumed at a later commit kept the cells it had
+        out += ["", "The models' cells ran at " + ", ".join(f"{c[:7]} ({n} models)" for c, n in sorted(at.items()))
+                + " (a resumed sweep keeps its finished cells)."]
     mism = [m["verify_mismatches"] for m in record["models"] if m["verify_mismatches"] is not None]
     if mism:
         out += ["", f"`verify` of every model (C against the reference): {sum(mism)} mismatches "
