@@ -26,6 +26,7 @@ import argparse
 import json
 import math
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -95,8 +96,8 @@ def latest(commits: set[str]) -> str:
     import subprocess
 
     for c in commits:
-        if all(subprocess.run(["git", "merge-base", "--is-ancestor", o.removesuffix("-dirty"),
-                               c.removesuffix("-dirty")], cwd=ROOT).returncode == 0 for o in commits):
+        if all(subprocess.run(["git", "merge-base", "--is-ancestor", o, c], cwd=ROOT).returncode == 0
+               for o in commits if o != c):
             return c
     raise SystemExit(f"the sweep's cells ran at commits of no single line ({sorted(commits)})")
 
@@ -227,10 +228,7 @@ def task_lines(record: dict) -> list[str]:
             out.append(f"- {base} ({config} in the paper), trained {noise_label(noise)}: "
                        + ", ".join(f"{k} {v}" for k, v in per.items())
                        + f"; at least as robust as the MLP under {len(held)} of {len(kinds)} kinds.")
-    at: dict[str, int] = {}
-    for m in record["models"]:
-        c = m.get("commit") or record["provenance"]["commit"]
-        at[c] = at.get(c, 0) + 1
+    at = Counter(m["commit"] for m in record["models"])
     if len(at) > 1:  # a sweep resumed at a later commit kept the cells it had
         out += ["", "The models' cells ran at " + ", ".join(f"{c[:7]} ({n} models)" for c, n in sorted(at.items()))
                 + " (a resumed sweep keeps its finished cells)."]
