@@ -226,6 +226,8 @@ def test_shipped_snn8_hdc_is_what_its_recorded_command_trains(tmp_path):
 
     ck = torch.load(SNN, weights_only=True)
     trained_on = ck["metadata"]["versions"].get("cpu")
+    if trained_on is None:
+        pytest.skip("the shipped model records no CPU fingerprint (trained before they were recorded)")
     if trained_on != cpu_fingerprint():
         # float training rounds differently on another processor or kernel set (MKL and
         # torch dispatch by CPU); test_same_seed_same_classifier holds on every machine
