@@ -174,7 +174,7 @@ def test_student_acts_on_noisy_observations_and_the_clean_states_are_stored():
     assert np.any(diff != 0) and np.all(diff > -1e-6) and np.all(_is_multiple(diff, 0.2))
 
 
-def test_validation_sees_the_same_noise_in_every_run():
+def test_validation_runs_clean_and_under_the_same_noise_in_every_run():
     from hypersnn_codegen.training.episodes import validate
 
     source, _, task = _source("poisson:0.2", n=10)
@@ -187,11 +187,15 @@ def test_validation_sees_the_same_noise_in_every_run():
     for validation in (source.validate, source.validate, lambda p: validate(p, task, SEED, QUICK.validation)):
         runs.append([])
         validation(recording)
-    noisy, again, clean = (np.concatenate(r) for r in runs)
-    assert np.array_equal(noisy, again)
-    first = runs[0][0].astype(np.float64) - runs[2][0]  # the same initial states, clean and noisy
+    both, again, clean = (np.concatenate(r) for r in runs)
+    assert np.array_equal(both, again)
+    n = QUICK.validation
+    first_both, first_clean = runs[0][0].astype(np.float64), runs[2][0]
+    assert first_both.shape == (2 * n, first_clean.shape[1])
+    # the clean episodes are exactly clean validation's; the noisy ones start from the same states
+    assert np.array_equal(first_both[:n], first_clean)
+    first = first_both[n:] - first_clean
     assert np.any(first != 0) and np.all(first > -1e-6) and np.all(_is_multiple(first, 0.2))
-    assert not np.array_equal(noisy[:len(clean)], clean[:len(noisy)])
 
 
 # ---------------------------------------------------------------------------- whole runs

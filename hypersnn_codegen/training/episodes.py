@@ -15,11 +15,14 @@ from hypersnn_codegen.training.noise import TrainNoise, generator
 def validate(policy, task: Task, seed: int, episodes: int, noise: TrainNoise | None = None) -> tuple[float, float]:
     """(mean, std) of the reward of `policy` on the validation episodes of training seed `seed`.
 
-    noise (noise-aware training): the policy sees noisy observations, the same noise in every
-    validation run of the seed: each chunk of episodes draws from its own generator (seed,
-    the chunk's first episode), for every environment of the chunk at every step, so the
-    noise an episode meets does not depend on the policy (as in the robustness sweep), and
-    two rounds are compared under identical noise."""
+    noise (noise-aware training): the episodes are run twice, on clean observations and on
+    noisy ones, and the score is over both (the mean of the two means). Validated on noisy
+    runs only, 4 of the 15 noise-aware models of the Acrobot grid scored -265.7 to -500.0 on
+    clean sensors, where clean-trained ones scored -77 to -91 (docs/training.md). The noisy
+    runs see the same noise in every validation run of the seed: each chunk of episodes
+    draws from its own generator (seed, the chunk's first episode), for every environment of
+    the chunk at every step, so the noise an episode meets does not depend on the policy (as
+    in the robustness sweep), and two rounds are compared under identical noise."""
     first = VALIDATION_SEED_BASE + 1000 * seed
     if noise is None:
         r, _ = run_episodes(policy, task.env_id, episodes, first, task.eval_max_steps)
@@ -28,7 +31,8 @@ def validate(policy, task: Task, seed: int, episodes: int, noise: TrainNoise | N
             rng = generator(seed, "validate", start)
             return lambda obs: noise.apply(obs, rng, task.noise_scale)
 
-        (r,), _ = run_groups(policy, task.env_id, [EpisodeGroup(episodes, first, perturb)], task.eval_max_steps)
+        groups = [EpisodeGroup(episodes, first), EpisodeGroup(episodes, first, perturb)]
+        r = np.concatenate(run_groups(policy, task.env_id, groups, task.eval_max_steps)[0])
     return float(r.mean()), float(r.std())
 
 

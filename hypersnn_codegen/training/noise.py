@@ -18,8 +18,9 @@ Where the noise goes (train.py, episodes.py; docs/training.md "Training with sen
            per state is right and in closed loop lets the pole fall; docs/training.md);
   collect  the student acts on noisy observations in its DAgger episodes; the clean
            states it visits are stored;
-  validate every validation run sees the same noise (per episode chunk, as the
-           robustness sweep draws it), so rounds are compared under identical noise.
+  validate the validation episodes run clean and noisy, scored over both; every
+           validation run sees the same noise (per episode chunk, as the robustness
+           sweep draws it), so rounds are compared under identical noise.
 Each use has its own generator derived from the training seed (`generator`), so the same
 seed and spec give the same checkpoint, and clean training draws nothing from them.
 """

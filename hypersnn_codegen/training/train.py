@@ -92,7 +92,8 @@ def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng
     fit data and of the labelled states, and the teacher labels and weighs the noisy
     observations (labelling the clean state instead made the students fail: docs/training.md),
     the student acts on noisy observations while the clean states it visits are stored, and
-    validation runs under noise (episodes.validate); task.noise_scale scales it."""
+    validation runs on clean and on noisy observations (episodes.validate); task.noise_scale
+    scales the noise."""
     if noise is None:
         def labelled():
             obs = np.concatenate(data.obs)
@@ -169,8 +170,8 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
     if train_noise is not None:
         check_task(train_noise, env_id, task.noise_levels)
         log(f"train noise: {train_noise.text} (x the task's noise scale; the student, snn and hdc stages fit on "
-            "noisy inputs, the student acts and is validated on noisy observations, the teacher labels the "
-            "noisy inputs)")
+            "noisy inputs, the student acts on noisy observations and is validated on clean and noisy ones, "
+            "the teacher labels the noisy inputs)")
     t0 = time.time()
     with single_thread():
         torch.manual_seed(seed)
