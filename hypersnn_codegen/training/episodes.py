@@ -24,15 +24,14 @@ def validate(policy, task: Task, seed: int, episodes: int, noise: TrainNoise | N
     the chunk at every step, so the noise an episode meets does not depend on the policy (as
     in the robustness sweep), and two rounds are compared under identical noise."""
     first = VALIDATION_SEED_BASE + 1000 * seed
-    if noise is None:
-        r, _ = run_episodes(policy, task.env_id, episodes, first, task.eval_max_steps)
-    else:
+    groups = [EpisodeGroup(episodes, first)]
+    if noise is not None:
         def perturb(start):
             rng = generator(seed, "validate", start)
             return lambda obs: noise.apply(obs, rng, task.noise_scale)
 
-        groups = [EpisodeGroup(episodes, first), EpisodeGroup(episodes, first, perturb)]
-        r = np.concatenate(run_groups(policy, task.env_id, groups, task.eval_max_steps)[0])
+        groups.append(EpisodeGroup(episodes, first, perturb))
+    r = np.concatenate(run_groups(policy, task.env_id, groups, task.eval_max_steps)[0])
     return float(r.mean()), float(r.std())
 
 
