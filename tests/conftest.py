@@ -1,4 +1,5 @@
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -7,6 +8,19 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "cartpole" / "snn8-hdc.pt"
+
+
+
+def git_commit() -> str | None:
+    """This checkout's commit as git itself reports it ('-dirty' when tracked files differ
+    from HEAD), or None outside a git checkout: what the tool must record as its commit."""
+    if not (ROOT / ".git").exists():
+        return None
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "diff", "--quiet", "HEAD", "--"]).returncode != 0
+    return head + ("-dirty" if dirty else "")
+
 
 from hypersnn_codegen.model.layers import (HammingClassifier, InputQuantizer,  # noqa: E402
                                      IntegerReadout, SpikingLinear)

@@ -23,7 +23,7 @@ PACKAGE = "hypersnn_codegen"
 # stage and earlier ones. backends and targets are one stage (both turn exported C into
 # actions, on the host or on a microcontroller).
 PIPELINE = (
-    ("errors", "limits", "fileio", "configs"),
+    ("errors", "limits", "fileio", "configs", "source_tree"),
     ("envs",),
     ("model",),
     ("training",),

@@ -22,6 +22,7 @@ from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.evaluation import grid
 from hypersnn_codegen.evaluation.grid import compared, parse_grid, read_grid, summary
 from hypersnn_codegen.limits import MAX_GRID_BYTES, MAX_SWEEP_CELLS
+from conftest import git_commit
 
 # Two configurations x two seeds of CartPole, every command, each as small as it goes
 SMALL = """
@@ -365,6 +366,7 @@ def test_a_failed_cell_is_marked_and_kept_unless_retry_failed(tmp_path):
     assert "failed (exit 2)" in md and "--timesteps" in md and "failed (exit 2)" in r.stdout
     done = json.loads((out / "cells" / train / "done.json").read_text())
     assert done["status"] == "failed" and done["exit_status"] == 2 and done["hypersnn_codegen"]
+    assert done["commit"] == git_commit()
     command = (out / "cells" / train / "command.txt").read_text().split()
     assert command[0] == sys.executable and command[2:6] == ["-m", "hypersnn_codegen", "train", "--env"]
     kept = _done(out)

@@ -7,7 +7,7 @@ import torch
 import hypersnn_codegen
 from hypersnn_codegen.model.checkpoint import validate
 from hypersnn_codegen.codegen.render import render
-from conftest import checkpoint_values
+from conftest import checkpoint_values, git_commit
 
 
 def _short_run(path, seed=3):
@@ -35,6 +35,14 @@ def test_short_train_run_writes_a_valid_checkpoint(short_run):
     assert "brief_act" in render(model, "brief")["brief.h"]
     for layer in loaded["int_params"]["hidden"]:
         assert layer["weight"].abs().max() <= 127
+
+
+def test_a_checkpoint_records_the_commit_that_trained_it(short_run):
+    """Run from a git checkout (this one; CI's clean clone too), metadata.versions.commit is
+    HEAD, with '-dirty' when tracked files differ from it; an installed copy records none."""
+    versions = torch.load(short_run, weights_only=True)["metadata"]["versions"]
+    assert versions.get("commit") == git_commit()
+    assert versions["cpu"] and versions["torch"] and versions["hypersnn_codegen"]
 
 
 def test_same_seed_same_checkpoint(short_run, tmp_path):

@@ -34,13 +34,13 @@ import sys
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from functools import lru_cache
 from pathlib import Path
 from typing import Callable
 
 from hypersnn_codegen import __version__
 from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.fileio import os_error, read_regular_file, write_file, write_json
+from hypersnn_codegen.source_tree import commit
 
 try:
     import fcntl
@@ -158,25 +158,6 @@ def _remove(path: Path) -> None:
             os.unlink(path)
     except OSError as e:
         raise os_error(e, path, "sweep:") from None
-
-
-@lru_cache(maxsize=1)
-def commit() -> str | None:
-    """The git commit of the tool's source tree ('-dirty' with uncommitted changes to
-    tracked files), or None for an installed copy."""
-    src = Path(__file__).resolve().parents[2]
-    if not (src / ".git").exists():
-        return None
-    try:
-        head = subprocess.run(["git", "-C", str(src), "rev-parse", "HEAD"], capture_output=True, text=True,
-                              timeout=30)
-        if head.returncode != 0:
-            return None
-        dirty = subprocess.run(["git", "-C", str(src), "diff", "--quiet", "HEAD", "--"], capture_output=True,
-                               timeout=30).returncode != 0
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return head.stdout.strip() + ("-dirty" if dirty else "")
 
 
 def read_done(out_dir: str | os.PathLike, cell_id: str) -> dict | None:

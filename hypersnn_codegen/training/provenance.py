@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from hypersnn_codegen import __version__
+from hypersnn_codegen.source_tree import commit
 
 
 def cpu_fingerprint() -> str:
@@ -35,4 +36,6 @@ def versions() -> dict[str, str]:
     versions = {"hypersnn_codegen": __version__, "torch": torch.__version__, "gymnasium": gym.__version__,
                 "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__,
                 "python": sys.version.split()[0], "cpu": cpu_fingerprint()}
+    if commit() is not None:  # which code trained it, when run from a git checkout
+        versions["commit"] = commit()
     return {k: str(v) for k, v in versions.items()}  # torch's is a str subclass pickle would keep
