@@ -96,8 +96,7 @@ def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng
     scales the noise."""
     if noise is None:
         def labelled():
-            obs = np.concatenate(data.obs)
-            return obs, teacher.act(obs), data.tensors(teacher)[2].numpy()
+            return tuple(t.numpy() for t in data.tensors(teacher))
 
         return Source(fit_data=lambda: data.tensors(teacher), labelled=labelled,
                       validate=lambda policy: validate(policy, task, seed, budget.validation),
@@ -110,8 +109,7 @@ def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng
         return data.tensors(teacher, lambda obs: noise.apply(obs, fit_rng, task.noise_scale))
 
     def labelled():
-        obs, target, weight = fit_data()
-        return obs.numpy(), target.numpy(), weight.numpy()
+        return tuple(t.numpy() for t in fit_data())
 
     def grow(policy):
         data.add(collect(noise.wrap(policy, collect_rng, task.noise_scale), task, rng, budget.collect, epsilon=0.05))
