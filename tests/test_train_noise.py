@@ -213,8 +213,9 @@ def _train(out, teacher, **kw):
     from hypersnn_codegen.training.train import train
 
     kw.setdefault("config", "snn8-hdc")
+    kw.setdefault("log", lambda *_: None)
     return train("CartPole-v1", str(out), seed=SEED, teacher_path=str(teacher), progress=False,
-                 log=lambda *_: None, budget=QUICK, **kw)
+                 budget=QUICK, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -226,6 +227,47 @@ def runs(tmp_path_factory):
                 "--train-noise", SPEC, "--out", d / "noisy.pt")
     assert r.returncode == 0, r.stderr
     return {"dir": d, "teacher": teacher, "clean": d / "clean.pt", "noisy": d / "noisy.pt"}
+
+
+def test_a_validation_run_tells_nothing_when_every_noisy_episode_fails_alike():
+    from hypersnn_codegen.training.episodes import NoisySignal
+
+    signal = NoisySignal()
+    signal.see(np.array([-110.0, -120.0]), np.array([-200.0, -200.0]))  # all at the cap: no signal
+    assert signal.warning(SPEC) is not None and "1 of 1" in signal.warning(SPEC)
+    signal.see(np.array([-110.0, -120.0]), np.array([-150.0, -200.0]))  # noisy rewards differ
+    signal.see(np.array([2000.0, 2000.0]), np.array([2000.0, 2000.0]))  # all solved: no failure
+    signal.see(np.array([-200.0, -200.0]), np.array([-200.0, -200.0]))  # clean as bad: a bad round
+    assert (signal.runs, signal.flat) == (4, 1) and signal.warning(SPEC) is None  # under half
+    signal.see(np.array([-90.0, -100.0]), np.array([-500.0, -500.0]))
+    assert (signal.runs, signal.flat) == (5, 2) and signal.warning(SPEC) is None
+    assert NoisySignal().warning(SPEC) is None  # no run yet
+    signal.see(np.array([-90.0, -100.0]), np.array([-500.0, -500.0]))
+    line = signal.warning(SPEC)
+    assert line.startswith("warning: under the training noise gaussian:0.05,poisson:0.03, 3 of 6 ")
+    assert "(-500.0," in line and "\n" not in line and "Choosing the level" in line
+
+
+def test_train_warns_when_the_noisy_validation_told_nothing(runs, tmp_path, monkeypatch):
+    """Every noisy validation episode made to score 0 (below the clean ones): train says so
+    in one line; with the real rewards (the module's noisy run) it does not."""
+    from hypersnn_codegen.training import episodes
+
+    real = episodes.run_groups
+
+    def flat(policy, env_id, groups, *a, **kw):
+        rewards, steps = real(policy, env_id, groups, *a, **kw)
+        return [rewards[0], *(np.zeros_like(r) for r in rewards[1:])], steps
+
+    monkeypatch.setattr(episodes, "run_groups", flat)
+    lines = []
+    _train(tmp_path / "flat.pt", runs["teacher"], train_noise=SPEC, log=lines.append)
+    warned = [line for line in lines if line.startswith("warning:")]
+    assert len(warned) == 1 and "(0.0, below the clean episodes)" in warned[0]
+    monkeypatch.setattr(episodes, "run_groups", real)
+    lines = []
+    _train(tmp_path / "real.pt", runs["teacher"], train_noise=SPEC, log=lines.append)
+    assert lines and not [line for line in lines if line.startswith("warning:")]
 
 
 def _load(path):

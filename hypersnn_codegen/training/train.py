@@ -45,7 +45,7 @@ from hypersnn_codegen.errors import HypersnnError
 from hypersnn_codegen.model.checkpoint import build_model, save
 from hypersnn_codegen.training.budget import FULL, QUICK, Budget, budget_name, control_work
 from hypersnn_codegen.training.convert import input_scale
-from hypersnn_codegen.training.episodes import collect, validate
+from hypersnn_codegen.training.episodes import NoisySignal, collect, validate
 from hypersnn_codegen.training.hdc import PRUNE_TOLERANCE
 from hypersnn_codegen.training.noise import TrainNoise, check_task, generator, parse
 from hypersnn_codegen.training.pipeline import RewardScore, Source, run_stages, single_thread
@@ -84,7 +84,8 @@ class DaggerData:
 
 
 def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng: np.random.Generator,
-                  budget: Budget, n_actions: int, noise: TrainNoise | None = None) -> Source:
+                  budget: Budget, n_actions: int, noise: TrainNoise | None = None,
+                  signal: NoisySignal | None = None) -> Source:
     """The pipeline's labelled states for control: the DAgger aggregate, labelled by the
     teacher, grown after each round by the student's own episodes.
 
@@ -92,8 +93,8 @@ def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng
     fit data and of the labelled states, and the teacher labels and weighs the noisy
     observations (labelling the clean state instead made the students fail: docs/training.md),
     the student acts on noisy observations while the clean states it visits are stored, and
-    validation runs on clean and on noisy observations (episodes.validate); task.noise_scale
-    scales the noise."""
+    validation runs on clean and on noisy observations (episodes.validate, each run shown to
+    `signal`); task.noise_scale scales the noise."""
     if noise is None:
         def labelled():
             return tuple(t.numpy() for t in data.tensors(teacher))
@@ -115,7 +116,7 @@ def dagger_source(teacher: Teacher, data: DaggerData, task: Task, seed: int, rng
         data.add(collect(noise.wrap(policy, collect_rng, task.noise_scale), task, rng, budget.collect, epsilon=0.05))
 
     return Source(fit_data=fit_data, labelled=labelled,
-                  validate=lambda policy: validate(policy, task, seed, budget.validation, noise),
+                  validate=lambda policy: validate(policy, task, seed, budget.validation, noise, signal),
                   solved=task.solved_reward, n_classes=n_actions, score=RewardScore(),
                   how=f"distilled under sensor noise {noise.text}", grow=grow)
 
@@ -196,13 +197,16 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
         scale = input_scale(np.asarray(task.input_range), trained.bits)
         spread = np.concatenate(data.obs).std(axis=0)
         net.input_gain.copy_(torch.as_tensor(1.0 / np.maximum(spread, 1e-6), dtype=torch.float32))
-        source = dagger_source(teacher, data, task, seed, rng, budget, n_act, train_noise)
+        signal = NoisySignal()
+        source = dagger_source(teacher, data, task, seed, rng, budget, n_act, train_noise, signal)
         work = control_work(budget)
         if math.isinf(task.solved_reward):
             # no solved reward to measure the HDC pruning tolerance by: 1 % of the teacher's
             work = dataclasses.replace(work, prune_tolerance=PRUNE_TOLERANCE * max(
                 abs(teacher_stage["reward_mean"]), 1.0))
         hdc, stages = run_stages(net, task, scale, T, trained, source, work, gen, progress, log)
+        if train_noise is not None and signal.warning(train_noise.text):
+            log(signal.warning(train_noise.text))
 
         final = build_model(checkpoint_dict(net, task, scale, T, trained, hdc))
         if cfg.quantizes:  # the int8 stage, as `hypersnn-codegen quantize` runs it
