@@ -11,14 +11,16 @@ EXAMPLE = ROOT / "examples" / "cartpole" / "snn8-hdc.pt"
 
 
 
-def git_commit() -> str | None:
-    """This checkout's commit as git itself reports it ('-dirty' when tracked files differ
-    from HEAD), or None outside a git checkout: what the tool must record as its commit."""
-    if not (ROOT / ".git").exists():
+def git_commit(tree: Path) -> str | None:
+    """The commit of the source tree `tree` the running package was imported from, as git
+    itself reports it ('-dirty' when tracked files differ from HEAD), or None when it is not
+    a git checkout (an installed copy, as scripts/test.sh's in-process tests import; the
+    CLI run from the checkout imports the checkout): what the tool must record."""
+    if not (tree / ".git").exists():
         return None
-    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True,
+    head = subprocess.run(["git", "-C", str(tree), "rev-parse", "HEAD"], capture_output=True, text=True,
                           check=True).stdout.strip()
-    dirty = subprocess.run(["git", "-C", str(ROOT), "diff", "--quiet", "HEAD", "--"]).returncode != 0
+    dirty = subprocess.run(["git", "-C", str(tree), "diff", "--quiet", "HEAD", "--"]).returncode != 0
     return head + ("-dirty" if dirty else "")
 
 
@@ -110,12 +112,12 @@ def run_cli(*args, cwd=None):
 
 
 def checkpoint_values(obj, prefix=""):
-    """Every tensor and scalar of a checkpoint, by dotted path, except measured times and
-    the command line (for comparing two trainings)."""
+    """Every tensor and scalar of a checkpoint, by dotted path, except measured times, the
+    command line and the commit (for comparing two trainings)."""
     out = {}
     if isinstance(obj, dict):
         for k, v in obj.items():
-            if "wall_time" in str(k) or str(k) in ("seconds", "command"):
+            if "wall_time" in str(k) or str(k) in ("seconds", "command", "commit"):
                 continue
             out.update(checkpoint_values(v, f"{prefix}{k}."))
     elif isinstance(obj, (list, tuple)):

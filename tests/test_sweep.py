@@ -88,6 +88,14 @@ def _sweep(*args, env=None) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, env=env or _env())
 
 
+def _imported_tree() -> Path:
+    """The tree `python -m hypersnn_codegen` imports the package from here: -m (like -c) puts
+    the working directory first, so from a checkout the checkout, else the installed copy."""
+    out = subprocess.run([sys.executable, "-c", "import hypersnn_codegen; print(hypersnn_codegen.__file__)"],
+                         capture_output=True, text=True, env=_env(), check=True).stdout.strip()
+    return Path(out).resolve().parents[1]
+
+
 def _session(sid: int) -> list[str]:
     """The live (not zombie) processes of session `sid`, as 'pid comm'."""
     out = []
@@ -366,7 +374,7 @@ def test_a_failed_cell_is_marked_and_kept_unless_retry_failed(tmp_path):
     assert "failed (exit 2)" in md and "--timesteps" in md and "failed (exit 2)" in r.stdout
     done = json.loads((out / "cells" / train / "done.json").read_text())
     assert done["status"] == "failed" and done["exit_status"] == 2 and done["hypersnn_codegen"]
-    assert done["commit"] == git_commit()
+    assert done["commit"] == git_commit(_imported_tree())
     command = (out / "cells" / train / "command.txt").read_text().split()
     assert command[0] == sys.executable and command[2:6] == ["-m", "hypersnn_codegen", "train", "--env"]
     kept = _done(out)

@@ -1,6 +1,8 @@
 """A short training run end to end: the checkpoint loads with weights_only=True, validates,
 records its stages, and its model exports and acts."""
 
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -38,10 +40,10 @@ def test_short_train_run_writes_a_valid_checkpoint(short_run):
 
 
 def test_a_checkpoint_records_the_commit_that_trained_it(short_run):
-    """Run from a git checkout (this one; CI's clean clone too), metadata.versions.commit is
-    HEAD, with '-dirty' when tracked files differ from it; an installed copy records none."""
+    """Imported from a git checkout, metadata.versions.commit is its HEAD, with '-dirty' when
+    tracked files differ from it; an installed copy (scripts/test.sh's) records none."""
     versions = torch.load(short_run, weights_only=True)["metadata"]["versions"]
-    assert versions.get("commit") == git_commit()
+    assert versions.get("commit") == git_commit(Path(hypersnn_codegen.__file__).resolve().parents[1])
     assert versions["cpu"] and versions["torch"] and versions["hypersnn_codegen"]
 
 

@@ -205,8 +205,9 @@ def train(env_id: str, out: str, config: str = "snn8-hdc", seed: int = 0, timest
             work = dataclasses.replace(work, prune_tolerance=PRUNE_TOLERANCE * max(
                 abs(teacher_stage["reward_mean"]), 1.0))
         hdc, stages = run_stages(net, task, scale, T, trained, source, work, gen, progress, log)
-        if train_noise is not None and signal.warning(train_noise.text):
-            log(signal.warning(train_noise.text))
+        warning = signal.warning(train_noise.text) if train_noise is not None else None
+        if warning:
+            log(warning)
 
         final = build_model(checkpoint_dict(net, task, scale, T, trained, hdc))
         if cfg.quantizes:  # the int8 stage, as `hypersnn-codegen quantize` runs it
