@@ -10,7 +10,6 @@ ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "cartpole" / "snn8-hdc.pt"
 
 
-
 def git_commit(tree: Path) -> str | None:
     """The commit of the source tree `tree` the running package was imported from, as git
     itself reports it ('-dirty' when tracked files differ from HEAD), or None when it is not
