@@ -5,19 +5,23 @@ with noise-aware training, every model swept under the four noise kinds at the t
 
     hypersnn-codegen sweep benchmarks/grids/robustness-TASK.toml --out benchmarks/sweeps/TASK
     .venv/bin/python benchmarks/robustness_trained.py [--tasks CartPole-v1,...] [--docs-only]
+    .venv/bin/python benchmarks/robustness_trained.py --tried benchmarks/sweeps/tried/NAME
 
 The script reads each finished sweep's cells and writes one compact record per task,
 benchmarks/results/robustness_trained/TASK.json (every model's mean reward per noise kind and
 level, with the sweep's command and commit), and the plots docs/robustness/trained/TASK-KIND.png.
 robustness_report.py writes the section of docs/robustness.md from those records
-(`section`), so --docs-only there or here rebuilds the page without the sweeps.
+(`section`), so --docs-only there or here rebuilds the page without the sweeps. --tried does
+the same for a variant tried beside a grid (NAME/grid.toml and its sweep in NAME/<task>/):
+NAME/record.json, NAME/tables.md and the plots in NAME/.
 
 Statistics: a model's score under a noise kind is its mean reward over that kind's levels
 (100 episodes each). Over the 3 seeds, a configuration's score is the mean with a 95%
 confidence interval (Student's t, 2 degrees of freedom: 4.303 standard errors). A
 configuration is compared with the mlp-fp32 trained the same way (clean or with the same
 noise) by the per-seed difference (seed s of both shares its DQN teacher): better / worse
-when the interval of the mean difference lies above / below 0, otherwise a tie.
+when the interval of the mean difference lies above / below 0, otherwise a tie; and each
+configuration trained noise-aware with itself trained clean, paired by seed alike.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ T95 = {2: 12.706, 3: 4.303, 4: 3.182, 5: 2.776}  # Student's t, two-sided 95%, b
 CONFIGS = ("snn8", "snn8-hdc", "snn32", "snn32-hdc", "mlp-fp32")
 BASELINE = "mlp-fp32"
 KINDS = ("gaussian", "uniform", "poisson", "jitter")
+TRIED_GRID = "grid.toml"  # a tried variant's grid, in its directory (--tried)
 
 
 def sweep_dir(task: str) -> Path:
@@ -54,11 +59,13 @@ def sweep_command(task: str) -> str:
     return f"hypersnn-codegen sweep benchmarks/grids/robustness-{d}.toml --out benchmarks/sweeps/{d}"
 
 
-def collect(task: str) -> dict:
-    """The record of one finished sweep: per model its mean reward per noise kind and level."""
+def collect(task: str, base: Path | None = None, grid: str | None = None, command: str | None = None) -> dict:
+    """The record of one finished sweep (by default the task's grid's, else the sweep in
+    `base` of the grid file `grid` run by `command`): per model its mean reward per noise
+    kind and level."""
     from provenance import versions
 
-    base = sweep_dir(task)
+    base = base or sweep_dir(task)
     summary = json.loads((base / "summary.json").read_text())
     models, commits = [], set()
     for row in summary["rows"]:
@@ -84,8 +91,8 @@ def collect(task: str) -> dict:
     if len(commits) > 1:
         recorded += (f"; the cells ran at {len(commits)} commits (each model's `commit`), the newest "
                      "descending from the others")
-    return {"task": task, "grid": f"benchmarks/grids/robustness-{TASK_DIRS[task]}.toml", "models": models,
-            "provenance": {"commit": newest, "command": [sweep_command(task)], "versions": versions(),
+    return {"task": task, "grid": grid or f"benchmarks/grids/robustness-{TASK_DIRS[task]}.toml", "models": models,
+            "provenance": {"commit": newest, "command": [command or sweep_command(task)], "versions": versions(),
                            "recorded": recorded}}
 
 
@@ -128,7 +135,20 @@ def groups(record: dict) -> dict[tuple[str, str], dict[int, dict]]:
 def compare(record: dict, config: str, noise: str, kind: str | None) -> dict:
     """The configuration against the mlp-fp32 trained the same way, paired by seed."""
     g = groups(record)
-    mine, base = g[(config, noise)], g[(BASELINE, noise)]
+    return paired(g[(config, noise)], g[(BASELINE, noise)], kind)
+
+
+def training_effect(record: dict, config: str, kind: str | None) -> dict:
+    """The configuration trained noise-aware against the same configuration trained clean,
+    paired by seed (seed s of both shares its DQN teacher): what noise-aware training gains."""
+    g = groups(record)
+    noise = next(n for c, n in g if c == config and n)
+    return paired(g[(config, noise)], g[(config, "")], kind)
+
+
+def paired(mine: dict[int, dict], base: dict[int, dict], kind: str | None) -> dict:
+    """The mean per-seed difference of `mine` to `base` with its 95% interval, relative to
+    base's mean score, and the verdict: better / worse when the interval lies above / below 0."""
     seeds = sorted(set(mine) & set(base))
     diff = [score(mine[s], kind) - score(base[s], kind) for s in seeds]
     mean, half = interval(diff)
@@ -171,8 +191,8 @@ def plot(record: dict, out_dir: Path) -> list[Path]:
             ax.grid(alpha=0.3)
         axes[0][0].set_ylabel(f"mean reward ({len(next(iter(g.values())))} seeds: mean, band min-max)")
         axes[0][-1].legend(fontsize=8)
-        fig.text(0.01, 0.005, f"{sweep_command(record['task'])}; .venv/bin/python benchmarks/robustness_trained.py",
-                 fontsize=6, color="0.4")
+        fig.text(0.01, 0.005, f"{record['provenance']['command'][0]}; .venv/bin/python "
+                 f"benchmarks/robustness_trained.py{tried_option(record)}", fontsize=6, color="0.4")
         fig.tight_layout(rect=(0, 0.03, 1, 1))
         path = out_dir / f"{record['task']}-{kind}.png"
         fig.savefig(path, dpi=110, metadata={"Software": None})
@@ -185,14 +205,21 @@ def _cell(c: dict) -> str:
     return f"{c['mean']:+.1f} +- {c['half']:.1f} ({100 * c['relative']:+.1f}%) {c['verdict']}"
 
 
-def task_lines(record: dict) -> list[str]:
+def tried_option(record: dict) -> str:
+    """The script's option that made a tried variant's record (none for a task's grid)."""
+    grid = Path(record["grid"])
+    return f" --tried {grid.parent}" if grid.name == TRIED_GRID else ""
+
+
+def task_lines(record: dict, images: str = "robustness/trained") -> list[str]:
+    """The tables of one record (Markdown lines), its plots linked from `images`."""
     from robustness_report import PAPER_CLAIM, PAPER_CLAIM_MODELS
 
     task, g = record["task"], groups(record)
     noises = sorted({n for _, n in g})
     kinds = [k for k in KINDS if k in record["models"][0]["reward"]]
     n_seeds = len(next(iter(g.values())))
-    out = [f"### {task}", "", "```", sweep_command(task), "```", "",
+    out = [f"### {task}", "", "```", record["provenance"]["command"][0], "```", "",
            f"{len(record['models'])} models ({n_seeds} seeds each), {record['models'][0]['episodes']} episodes per "
            f"cell; noise-aware training: `{[n for n in noises if n][0] if any(noises) else '-'}`.", "",
            "Mean reward over each kind's levels (mean over seeds +- 95% interval):", "",
@@ -217,6 +244,14 @@ def task_lines(record: dict) -> list[str]:
             if (config, noise) in g:
                 out.append(f"| {config} | {noise_label(noise)} | "
                            + " | ".join(_cell(compare(record, config, noise, k)) for k in [*kinds, None]) + " |")
+    trained_both = [c for c in CONFIGS if (c, "") in g and any(k == c and n for k, n in g)]
+    if trained_both:
+        out += ["", "Noise-aware training against clean training of the same configuration: the mean per-seed "
+                "difference +- its 95% interval (relative to the clean-trained score; seed s of both shares its "
+                "teacher), and the verdict:", "",
+                "| configuration | " + " | ".join(kinds) + " | all kinds |", "|---|" + "---|" * len(kinds) + "---|"]
+        out += [f"| {c} | " + " | ".join(_cell(training_effect(record, c, k)) for k in [*kinds, None]) + " |"
+                for c in trained_both]
     out += ["", f"The paper: {PAPER_CLAIM[task]}.", ""]
     for config in PAPER_CLAIM_MODELS[task]:
         base = config.partition("-T")[0]
@@ -236,7 +271,7 @@ def task_lines(record: dict) -> list[str]:
     if mism:
         out += ["", f"`verify` of every model (C against the reference): {sum(mism)} mismatches "
                 f"in {sum(m['verify_comparisons'] or 0 for m in record['models']):,} comparisons."]
-    out += [""] + [f"![{task} {k}](robustness/trained/{task}-{k}.png)" for k in kinds] + [""]
+    out += [""] + [f"![{task} {k}]({images}/{task}-{k}.png)" for k in kinds] + [""]
     return out
 
 
@@ -264,11 +299,42 @@ def section() -> str:
     return "\n".join(head + [""] + lines).rstrip()
 
 
+def tried_tables(path: Path) -> str:
+    """tables.md of a tried variant (`--tried`), from its stored record."""
+    record = json.loads((path / "record.json").read_text())
+    return "\n".join(task_lines(record, images=".")).rstrip() + "\n"
+
+
+def tried(path: Path, docs_only: bool) -> None:
+    """A variant tried beside a task's grid (benchmarks/sweeps/tried/NAME/: its grid.toml and
+    the sweep of it in NAME/<task dir>/, e.g. another training noise): its record.json, plots
+    and tables.md written in NAME/, with the same statistics as a grid's section."""
+    import tomllib
+
+    rel = path.resolve().relative_to(ROOT)
+    if not docs_only:
+        (task,) = tomllib.loads((path / TRIED_GRID).read_text())["grid"]["tasks"]
+        out = f"{rel}/{TASK_DIRS[task]}"
+        record = collect(task, ROOT / out, f"{rel}/{TRIED_GRID}",
+                         f"hypersnn-codegen sweep {rel}/{TRIED_GRID} --out {out}")
+        (path / "record.json").write_text(json.dumps(record, indent=1) + "\n")
+        print("wrote", rel / "record.json")
+    for p in plot(json.loads((path / "record.json").read_text()), path):
+        print("wrote", p.relative_to(ROOT))
+    (path / "tables.md").write_text(tried_tables(path))
+    print("wrote", rel / "tables.md")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--tasks", default=",".join(TASK_DIRS))
+    ap.add_argument("--tried", metavar="DIR", help="a variant tried beside a grid (benchmarks/sweeps/tried/NAME: "
+                    "its grid.toml and sweep): its record, plots and tables.md, in DIR")
     ap.add_argument("--docs-only", action="store_true", help="only redraw the plots from the stored records")
     a = ap.parse_args()
+    if a.tried:
+        tried(Path(a.tried), a.docs_only)
+        return
     RECORDS.mkdir(parents=True, exist_ok=True)
     for task in a.tasks.split(","):
         path = RECORDS / f"{TASK_DIRS[task]}.json"

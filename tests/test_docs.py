@@ -192,6 +192,27 @@ def test_trained_robustness_verdicts_follow_the_seed_intervals():
     worse = dict(record, models=[dict(m, reward={"gaussian": {"0": -m["reward"]["gaussian"]["0"]}}) for m in record["models"]])
     assert robustness_trained.compare(worse, "snn8-hdc", "", "gaussian")["verdict"] == "worse"
 
+
+def test_noise_aware_training_is_compared_with_clean_training_of_the_same_seed():
+    """The training-effect table: the noise-aware model minus the clean-trained one of the
+    same configuration and seed (one teacher), a verdict only when the interval excludes 0."""
+    def model(config, noise, seed, reward):
+        return {"config": config, "train_noise": noise, "seed": seed, "reward": {"gaussian": {"0": reward}}}
+
+    record = {"task": "CartPole-v1", "models": [
+        *(model("mlp-fp32", "", s, 100.0 + 50 * s) for s in range(3)),
+        *(model("mlp-fp32", "gaussian:0.05", s, 90.0 + 50 * s + 0.5 * (s == 1)) for s in range(3)),
+        *(model("snn8-hdc", "", s, 100.0) for s in range(3)),
+        *(model("snn8-hdc", "gaussian:0.05", s, 100.0 + (-40, 50, -5)[s]) for s in range(3))]}
+    # seeds far apart (100 / 150 / 200) but each seed 10 lower with noise: paired, that is worse
+    lower = robustness_trained.training_effect(record, "mlp-fp32", "gaussian")
+    assert lower["verdict"] == "worse" and abs(lower["mean"] + 9.8333) < 1e-3 and lower["seeds"] == 3
+    assert robustness_trained.training_effect(record, "snn8-hdc", None)["verdict"] == "tie"
+    record["models"] = [dict(m, episodes=100, commit="c0ffee", verify_mismatches=None) for m in record["models"]]
+    lines = robustness_trained.task_lines(dict(record, provenance={"command": ["hypersnn-codegen sweep G --out D"]}))
+    assert any(line.startswith("| mlp-fp32 | -9.8 +- ") and line.endswith(" worse |") for line in lines)
+
+
 def test_results_pages_are_what_the_script_makes_of_the_records():
     doc = (ROOT / "docs" / "results.md").read_text()
     machine = _machine(doc, r"Machine: (.+)\.\n")
