@@ -252,7 +252,8 @@ def task_lines(record: dict, images: str = "robustness/trained") -> list[str]:
                 "| configuration | " + " | ".join(kinds) + " | all kinds |", "|---|" + "---|" * len(kinds) + "---|"]
         out += [f"| {c} | " + " | ".join(_cell(training_effect(record, c, k)) for k in [*kinds, None]) + " |"
                 for c in trained_both]
-    out += ["", f"The paper: {PAPER_CLAIM[task]}.", ""]
+    out += ["", f"The paper: {PAPER_CLAIM[task]}."]
+    claimed = []
     for config in PAPER_CLAIM_MODELS[task]:
         base = config.partition("-T")[0]
         for noise in noises:
@@ -260,9 +261,10 @@ def task_lines(record: dict, images: str = "robustness/trained") -> list[str]:
                 continue
             per = {k: compare(record, base, noise, k)["verdict"] for k in kinds}
             held = [k for k, v in per.items() if v != "worse"]
-            out.append(f"- {base} ({config} in the paper), trained {noise_label(noise)}: "
-                       + ", ".join(f"{k} {v}" for k, v in per.items())
-                       + f"; at least as robust as the MLP under {len(held)} of {len(kinds)} kinds.")
+            claimed.append(f"- {base} ({config} in the paper), trained {noise_label(noise)}: "
+                           + ", ".join(f"{k} {v}" for k, v in per.items())
+                           + f"; at least as robust as the MLP under {len(held)} of {len(kinds)} kinds.")
+    out += [""] + claimed if claimed else []
     at = Counter(m["commit"] for m in record["models"])
     if len(at) > 1:  # a sweep resumed at a later commit kept the cells it had
         out += ["", "The models' cells ran at " + ", ".join(f"{c[:7]} ({n} models)" for c, n in sorted(at.items()))
@@ -311,7 +313,8 @@ def tried(path: Path, docs_only: bool) -> None:
     and tables.md written in NAME/, with the same statistics as a grid's section."""
     import tomllib
 
-    rel = path.resolve().relative_to(ROOT)
+    path = path.resolve()
+    rel = path.relative_to(ROOT)
     if not docs_only:
         (task,) = tomllib.loads((path / TRIED_GRID).read_text())["grid"]["tasks"]
         out = f"{rel}/{TASK_DIRS[task]}"

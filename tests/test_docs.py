@@ -172,6 +172,14 @@ def test_robustness_pages_are_what_the_script_makes_of_the_stored_sweeps():
         assert text == path.read_text(), f"{path.relative_to(ROOT)} is stale: benchmarks/robustness_report.py --docs-only"
 
 
+def test_tried_variants_tables_are_what_the_script_makes_of_their_records():
+    tried = sorted(p.parent for p in (ROOT / "benchmarks" / "sweeps" / "tried").glob("*/record.json"))
+    assert tried, "no tried variant has a record (benchmarks/robustness_trained.py --tried DIR)"
+    for path in tried:
+        rel = path.relative_to(ROOT)
+        assert robustness_trained.tried_tables(path) == (path / "tables.md").read_text(), \
+            f"{rel}/tables.md is stale: benchmarks/robustness_trained.py --tried {rel} --docs-only"
+
 
 def test_trained_robustness_verdicts_follow_the_seed_intervals():
     """benchmarks/robustness_trained.py: better only when the 95% interval of the per-seed
