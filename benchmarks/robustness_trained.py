@@ -142,8 +142,13 @@ def training_effect(record: dict, config: str, kind: str | None) -> dict:
     """The configuration trained noise-aware against the same configuration trained clean,
     paired by seed (seed s of both shares its DQN teacher): what noise-aware training gains."""
     g = groups(record)
-    noise = next(n for c, n in g if c == config and n)
-    return paired(g[(config, noise)], g[(config, "")], kind)
+    return paired(g[(config, noise_aware(g, config))], g[(config, "")], kind)
+
+
+def noise_aware(g: dict[tuple[str, str], dict], config: str) -> str | None:
+    """The training noise of the configuration's noise-aware models in groups `g` (a grid
+    trains one), or None when it has none."""
+    return next((n for c, n in g if c == config and n), None)
 
 
 def paired(mine: dict[int, dict], base: dict[int, dict], kind: str | None) -> dict:
@@ -244,7 +249,7 @@ def task_lines(record: dict, images: str = "robustness/trained") -> list[str]:
             if (config, noise) in g:
                 out.append(f"| {config} | {noise_label(noise)} | "
                            + " | ".join(_cell(compare(record, config, noise, k)) for k in [*kinds, None]) + " |")
-    trained_both = [c for c in CONFIGS if (c, "") in g and any(k == c and n for k, n in g)]
+    trained_both = [c for c in CONFIGS if (c, "") in g and noise_aware(g, c)]
     if trained_both:
         out += ["", "Noise-aware training against clean training of the same configuration: the mean per-seed "
                 "difference +- its 95% interval (relative to the clean-trained score; seed s of both shares its "
